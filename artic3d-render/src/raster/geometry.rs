@@ -1,0 +1,229 @@
+//! Per-face setup and per-pixel evaluation shared by the rasterizer and the shaders.
+//!
+//! Everything here is in pixel units: a screen vertex is `(u, v, z)` with `u` to the right,
+//! `v` down, pixel centres at `(j + 0.5, i + 0.5)`, and `z` the camera-frame depth.
+
+use crate::real::Real;
+
+/// Smallest |twice the signed area| (pixels²) of a face that is rasterized.
+pub(crate) const MIN_AREA: f64 = 1e-10;
+/// Smallest vertex depth of a face that is rasterized (faces behind the camera are skipped).
+pub(crate) const MIN_DEPTH: f64 = 1e-8;
+
+/// A face projected to the screen, with everything the inner loops need.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct FaceSetup<T> {
+    /// Screen positions of the three corners.
+    pub v: [[T; 2]; 3],
+    /// Depths of the three corners.
+    pub z: [T; 3],
+    /// Barycentric `b_i(x, y) = gx[i]·x + gy[i]·y + g0[i]`; `(gx[i], gy[i])` is ∇ₚbᵢ.
+    pub gx: [T; 3],
+    pub gy: [T; 3],
+    pub g0: [T; 3],
+    /// Altitude of corner i above its opposite edge: `b_i · alt[i]` is the signed distance to
+    /// the line of that edge (positive on the triangle's side).
+    pub alt: [T; 3],
+    /// Inclusive pixel bounds `[x0, x1, y0, y1]` of the bbox grown by the blur radius.
+    pub bbox: [i32; 4],
+}
+
+/// Builds the setup of one face, or `None` if it is degenerate, behind the camera or entirely
+/// outside the image.
+#[inline]
+pub(crate) fn setup_face<T: Real>(
+    p: [[T; 3]; 3],
+    blur_px: T,
+    width: usize,
+    height: usize,
+) -> Option<FaceSetup<T>> {
+    let min_depth = T::of(MIN_DEPTH);
+    if p[0][2] < min_depth || p[1][2] < min_depth || p[2][2] < min_depth {
+        return None;
+    }
+    let v = [[p[0][0], p[0][1]], [p[1][0], p[1][1]], [p[2][0], p[2][1]]];
+    let area = cross(sub(v[1], v[0]), sub(v[2], v[0]));
+    let abs_area = if area < T::ZERO { -area } else { area };
+    if !(abs_area.f64() > MIN_AREA) {
+        return None;
+    }
+    let inv = T::ONE / area;
+    let mut gx = [T::ZERO; 3];
+    let mut gy = [T::ZERO; 3];
+    let mut g0 = [T::ZERO; 3];
+    let mut alt = [T::ZERO; 3];
+    for i in 0..3 {
+        let a = v[(i + 1) % 3];
+        let b = v[(i + 2) % 3];
+        // b_i = cross(a - p, b - p) / area, linear in p.
+        gx[i] = (a[1] - b[1]) * inv;
+        gy[i] = (b[0] - a[0]) * inv;
+        g0[i] = (a[0] * b[1] - a[1] * b[0]) * inv;
+        let e = sub(b, a);
+        alt[i] = abs_area / (e[0] * e[0] + e[1] * e[1]).sqrt();
+    }
+    let r = blur_px.sqrt();
+    let xmin = v[0][0].min_r(v[1][0]).min_r(v[2][0]) - r;
+    let xmax = v[0][0].max_r(v[1][0]).max_r(v[2][0]) + r;
+    let ymin = v[0][1].min_r(v[1][1]).min_r(v[2][1]) - r;
+    let ymax = v[0][1].max_r(v[1][1]).max_r(v[2][1]) + r;
+    // Pixel j has its centre at j + 0.5.
+    let x0 = ceil_index(xmin.f64() - 0.5).max(0);
+    let x1 = floor_index(xmax.f64() - 0.5).min(width as i64 - 1);
+    let y0 = ceil_index(ymin.f64() - 0.5).max(0);
+    let y1 = floor_index(ymax.f64() - 0.5).min(height as i64 - 1);
+    if x0 > x1 || y0 > y1 {
+        return None;
+    }
+    Some(FaceSetup {
+        v,
+        z: [p[0][2], p[1][2], p[2][2]],
+        gx,
+        gy,
+        g0,
+        alt,
+        bbox: [x0 as i32, x1 as i32, y0 as i32, y1 as i32],
+    })
+}
+
+fn ceil_index(x: f64) -> i64 {
+    x.ceil().clamp(-1.0e9, 1.0e9) as i64
+}
+
+fn floor_index(x: f64) -> i64 {
+    x.floor().clamp(-1.0e9, 1.0e9) as i64
+}
+
+#[inline]
+pub(crate) fn sub<T: Real>(a: [T; 2], b: [T; 2]) -> [T; 2] {
+    [a[0] - b[0], a[1] - b[1]]
+}
+
+#[inline]
+pub(crate) fn cross<T: Real>(a: [T; 2], b: [T; 2]) -> T {
+    a[0] * b[1] - a[1] * b[0]
+}
+
+/// What one face looks like at one pixel centre.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Sample<T> {
+    /// Unclipped screen-space barycentrics.
+    pub b: [T; 3],
+    /// Clipped barycentrics: max(b, 0) renormalised.
+    pub bc: [T; 3],
+    /// 1 / Σ max(bᵢ, 0) (the clip normaliser; Σ max(b,0) ≥ 1 always).
+    pub inv_s: T,
+    /// Whether the pixel centre is strictly inside.
+    pub inside: bool,
+    /// Unsigned squared distance to the nearest edge, pixels².
+    pub d2: T,
+    /// The nearest edge: segment from corner `edge` to corner `(edge + 1) % 3`.
+    pub edge: usize,
+    /// Parameter of the nearest point on that edge, in [0, 1].
+    pub t: T,
+    /// The nearest point on that edge.
+    pub q: [T; 2],
+}
+
+/// Barycentrics at a pixel centre.
+#[inline]
+pub(crate) fn barycentric<T: Real>(f: &FaceSetup<T>, px: T, py: T) -> [T; 3] {
+    [
+        f.gx[0] * px + f.gy[0] * py + f.g0[0],
+        f.gx[1] * px + f.gy[1] * py + f.g0[1],
+        f.gx[2] * px + f.gy[2] * py + f.g0[2],
+    ]
+}
+
+/// Full evaluation of a face at a pixel centre (barycentrics, clip, edge distance).
+#[inline]
+pub(crate) fn sample<T: Real>(f: &FaceSetup<T>, px: T, py: T) -> Sample<T> {
+    let b = barycentric(f, px, py);
+    sample_with_bary(f, b, px, py)
+}
+
+#[inline]
+pub(crate) fn sample_with_bary<T: Real>(f: &FaceSetup<T>, b: [T; 3], px: T, py: T) -> Sample<T> {
+    let inside = b[0] > T::ZERO && b[1] > T::ZERO && b[2] > T::ZERO;
+    let w = [b[0].max_r(T::ZERO), b[1].max_r(T::ZERO), b[2].max_r(T::ZERO)];
+    let s = (w[0] + w[1] + w[2]).max_r(T::of(1e-5));
+    let inv_s = T::ONE / s;
+    let bc = [w[0] * inv_s, w[1] * inv_s, w[2] * inv_s];
+    let mut best = (T::of(f64::MAX), 0usize, T::ZERO, [T::ZERO; 2]);
+    for e in 0..3 {
+        let a = f.v[e];
+        let bb = f.v[(e + 1) % 3];
+        let ab = sub(bb, a);
+        let ap = [px - a[0], py - a[1]];
+        let len2 = ab[0] * ab[0] + ab[1] * ab[1];
+        let t = if len2 > T::ZERO {
+            ((ap[0] * ab[0] + ap[1] * ab[1]) / len2)
+                .max_r(T::ZERO)
+                .min_r(T::ONE)
+        } else {
+            T::ZERO
+        };
+        let q = [a[0] + t * ab[0], a[1] + t * ab[1]];
+        let dx = px - q[0];
+        let dy = py - q[1];
+        let d2 = dx * dx + dy * dy;
+        if d2 < best.0 {
+            best = (d2, e, t, q);
+        }
+    }
+    Sample { b, bc, inv_s, inside, d2: best.0, edge: best.1, t: best.2, q: best.3 }
+}
+
+/// Depth at a sample from clipped barycentrics: affine (orthographic) or perspective-correct.
+#[inline]
+pub(crate) fn depth<T: Real>(f: &FaceSetup<T>, bc: [T; 3], perspective: bool) -> T {
+    if perspective {
+        let inv = bc[0] / f.z[0] + bc[1] / f.z[1] + bc[2] / f.z[2];
+        T::ONE / inv
+    } else {
+        bc[0] * f.z[0] + bc[1] * f.z[1] + bc[2] * f.z[2]
+    }
+}
+
+/// Adds `scale · ∂(d²)/∂(corner positions)` of the sample's nearest edge into `out[corner]`.
+#[inline]
+pub(crate) fn add_d2_grad<T: Real>(s: &Sample<T>, px: T, py: T, scale: T, out: &mut [[T; 2]; 3]) {
+    let dx = px - s.q[0];
+    let dy = py - s.q[1];
+    let two = T::of(2.0);
+    let ka = -two * (T::ONE - s.t) * scale;
+    let kb = -two * s.t * scale;
+    let a = s.edge;
+    let b = (s.edge + 1) % 3;
+    out[a][0] += ka * dx;
+    out[a][1] += ka * dy;
+    out[b][0] += kb * dx;
+    out[b][1] += kb * dy;
+}
+
+/// Adds the position gradient that flows through the clipped barycentrics.
+///
+/// `g_bc` is ∂L/∂b̂ (clipped barycentrics); applies the clip Jacobian and the identity
+/// ∂bᵢ/∂vⱼ = −bⱼ∇ₚbᵢ.
+#[inline]
+pub(crate) fn add_bary_grad<T: Real>(
+    f: &FaceSetup<T>,
+    s: &Sample<T>,
+    g_bc: [T; 3],
+    out: &mut [[T; 2]; 3],
+) {
+    let dot = g_bc[0] * s.bc[0] + g_bc[1] * s.bc[1] + g_bc[2] * s.bc[2];
+    let mut hx = T::ZERO;
+    let mut hy = T::ZERO;
+    for k in 0..3 {
+        if s.b[k] > T::ZERO {
+            let gb = (g_bc[k] - dot) * s.inv_s;
+            hx += gb * f.gx[k];
+            hy += gb * f.gy[k];
+        }
+    }
+    for j in 0..3 {
+        out[j][0] -= s.b[j] * hx;
+        out[j][1] -= s.b[j] * hy;
+    }
+}

@@ -1,0 +1,209 @@
+//! Rasterization to fragments: for every pixel, the K nearest faces (by depth) that contain the
+//! pixel centre or lie within the blur radius.
+
+pub(crate) mod geometry;
+pub(crate) mod input;
+pub(crate) mod kernel;
+mod settings;
+
+use std::sync::Arc;
+
+use candle_core::{DType, Device, Tensor};
+use rayon::prelude::*;
+
+pub use settings::RasterSettings;
+
+use crate::error::Result;
+use crate::faces::Faces;
+use crate::real::Real;
+use geometry::{FaceSetup, depth, sample};
+use input::{check_finite, check_vertex_shape, float_dtype, to_vec};
+use kernel::{EMPTY, PixelParams, rasterize_mesh, setup_faces};
+
+/// The result of rasterization: the face ids of the K nearest fragments of every pixel.
+///
+/// Only ids are stored (4 bytes per fragment); barycentrics, depths and distances are
+/// recomputed from the vertices when needed ([`Fragments::details`]) and by the shaders'
+/// backward passes. Face ids index the shared [`Faces`] list (not a packed batch index).
+#[derive(Clone, Debug)]
+pub struct Fragments {
+    pub(crate) ids: Arc<Vec<u32>>,
+    pub(crate) faces: Faces,
+    pub(crate) settings: RasterSettings,
+    pub(crate) batch: usize,
+}
+
+/// Per-fragment quantities recomputed from the vertices, as pytorch3d's `Fragments`.
+#[derive(Clone, Debug)]
+pub struct FragmentDetails {
+    /// `[B, H, W, K]` i64 face ids, −1 where empty.
+    pub pix_to_face: Tensor,
+    /// `[B, H, W, K]` depth at the (clipped) barycentric point, −1 where empty.
+    pub zbuf: Tensor,
+    /// `[B, H, W, K, 3]` clipped barycentrics, −1 where empty.
+    pub bary_coords: Tensor,
+    /// `[B, H, W, K]` signed squared distance (NDC²) to the face boundary, negative inside,
+    /// −1 where empty.
+    pub dists: Tensor,
+}
+
+impl Fragments {
+    /// Number of meshes in the batch.
+    pub fn batch(&self) -> usize {
+        self.batch
+    }
+
+    /// The settings used.
+    pub fn settings(&self) -> &RasterSettings {
+        &self.settings
+    }
+
+    /// The shared face list.
+    pub fn faces(&self) -> &Faces {
+        &self.faces
+    }
+
+    /// Raw face ids, `[B, H, W, K]` row-major, `u32::MAX` where empty.
+    pub fn ids(&self) -> &[u32] {
+        &self.ids
+    }
+
+    /// The face id of fragment `k` at pixel `(row, col)` of mesh `b`, if any.
+    pub fn face_at(&self, b: usize, row: usize, col: usize, k: usize) -> Option<u32> {
+        let s = &self.settings;
+        let i = ((b * s.height + row) * s.width + col) * s.faces_per_pixel + k;
+        self.ids.get(i).copied().filter(|&id| id != EMPTY)
+    }
+
+    /// Number of non-empty fragment slots.
+    pub fn num_fragments(&self) -> usize {
+        self.ids.iter().filter(|&&i| i != EMPTY).count()
+    }
+
+    /// `[B, H, W, K]` i64 tensor of face ids, −1 where empty (pytorch3d's `pix_to_face`, but
+    /// indexing the shared face list).
+    pub fn pix_to_face(&self, device: &Device) -> Result<Tensor> {
+        let s = &self.settings;
+        let data: Vec<i64> = self.ids.iter().map(|&i| if i == EMPTY { -1 } else { i64::from(i) }).collect();
+        Ok(Tensor::from_vec(data, (self.batch, s.height, s.width, s.faces_per_pixel), device)?)
+    }
+
+    /// Recomputes depth, clipped barycentrics and signed distances from `screen_verts`
+    /// (the `[B, V, 3]` tensor that was rasterized).
+    pub fn details(&self, screen_verts: &Tensor) -> Result<FragmentDetails> {
+        match float_dtype(screen_verts, "screen vertices")? {
+            DType::F64 => self.details_t::<f64>(screen_verts),
+            _ => self.details_t::<f32>(screen_verts),
+        }
+    }
+
+    fn details_t<T: Real>(&self, screen_verts: &Tensor) -> Result<FragmentDetails> {
+        check_vertex_shape(screen_verts, &self.faces, "screen vertices")?;
+        let verts = to_vec::<T>(screen_verts, "screen vertices")?;
+        let s = self.settings;
+        let (h, w, k) = (s.height, s.width, s.faces_per_pixel);
+        let scale = T::of(1.0 / s.ndc2_to_px2());
+        let n = self.ids.len();
+        let mut zbuf = vec![T::of(-1.0); n];
+        let mut dists = vec![T::of(-1.0); n];
+        let mut bary = vec![T::of(-1.0); n * 3];
+        for b in 0..self.batch {
+            let setups = self.setups::<T>(&verts, b);
+            for pix in 0..h * w {
+                let (row, col) = (pix / w, pix % w);
+                let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
+                for kk in 0..k {
+                    let i = (b * h * w + pix) * k + kk;
+                    let id = self.ids[i];
+                    let Some(f) = (id != EMPTY).then(|| setups[id as usize].as_ref()).flatten() else { continue };
+                    let smp = sample(f, px, py);
+                    zbuf[i] = depth(f, smp.bc, s.perspective_correct);
+                    dists[i] = if smp.inside { -smp.d2 } else { smp.d2 } * scale;
+                    bary[i * 3..i * 3 + 3].copy_from_slice(&smp.bc);
+                }
+            }
+        }
+        let dev = screen_verts.device();
+        let shape = (self.batch, h, w, k);
+        Ok(FragmentDetails {
+            pix_to_face: self.pix_to_face(dev)?,
+            zbuf: Tensor::from_vec(zbuf, shape, dev)?,
+            bary_coords: Tensor::from_vec(bary, (self.batch, h, w, k, 3), dev)?,
+            dists: Tensor::from_vec(dists, shape, dev)?,
+        })
+    }
+
+    /// Face setups of mesh `b` from a flattened `[B, V, 3]` buffer.
+    pub(crate) fn setups<T: Real>(&self, verts: &[T], b: usize) -> Vec<Option<FaceSetup<T>>> {
+        let s = &self.settings;
+        let stride = self.faces.num_vertices() * 3;
+        setup_faces(
+            &verts[b * stride..(b + 1) * stride],
+            self.faces.indices(),
+            T::of(s.blur_radius * s.ndc2_to_px2()),
+            s.width,
+            s.height,
+        )
+    }
+}
+
+/// Rasterizes a batch of meshes that share `faces`.
+///
+/// `screen_verts` is `[B, V, 3]` (f32 or f64): pixel `u` (right), pixel `v` (down) and
+/// camera depth `z`, as [`crate::Camera::project`] returns. No gradient flows through this
+/// call; the shaders ([`crate::soft_silhouette`], [`crate::layered_rgb`]) are differentiable.
+///
+/// A face is a candidate at a pixel centre when it is not degenerate (|2·area| > 1e-10 px²),
+/// all three corners have depth ≥ 1e-8 (faces behind the camera are skipped, no back-face
+/// culling), the interpolated depth is ≥ 0, and the centre is strictly inside it or its
+/// squared distance is below the blur radius. The K candidates nearest in depth are kept,
+/// ties broken by face index. Geometry outside the image simply yields empty fragments.
+///
+/// # Errors
+/// Invalid settings, a shape mismatch, or a non-finite vertex
+/// ([`crate::RenderError::NonFinite`]).
+///
+/// ```
+/// use artic3d_render::{Faces, RasterSettings, rasterize};
+/// use candle_core::{Device, Tensor};
+/// // One triangle covering the top-left half of a 4x4 image.
+/// let verts = Tensor::new(&[[[0f32, 0., 1.], [4., 0., 1.], [0., 4., 1.]]], &Device::Cpu).unwrap();
+/// let faces = Faces::new(vec![[0, 1, 2]], 3).unwrap();
+/// let frags = rasterize(&verts, &faces, &RasterSettings::new(4, 4)).unwrap();
+/// assert_eq!(frags.num_fragments(), 6); // centres with x + y < 4
+/// ```
+pub fn rasterize(screen_verts: &Tensor, faces: &Faces, settings: &RasterSettings) -> Result<Fragments> {
+    settings.validate()?;
+    let batch = check_vertex_shape(screen_verts, faces, "screen vertices")?;
+    match float_dtype(screen_verts, "screen vertices")? {
+        DType::F64 => rasterize_t::<f64>(screen_verts, faces, settings, batch),
+        _ => rasterize_t::<f32>(screen_verts, faces, settings, batch),
+    }
+}
+
+fn rasterize_t<T: Real>(screen_verts: &Tensor, faces: &Faces, settings: &RasterSettings, batch: usize) -> Result<Fragments> {
+    let verts = to_vec::<T>(screen_verts, "screen vertices")?;
+    check_finite(&verts, faces.num_vertices(), 3, "position")?;
+    let s = *settings;
+    let params = PixelParams {
+        width: s.width,
+        height: s.height,
+        k: s.faces_per_pixel,
+        blur_px: s.blur_radius * s.ndc2_to_px2(),
+        perspective: s.perspective_correct,
+    };
+    let per_image = s.width * s.height * s.faces_per_pixel;
+    let mut ids = vec![EMPTY; batch * per_image];
+    let stride = faces.num_vertices() * 3;
+    ids.par_chunks_mut(per_image).enumerate().for_each(|(b, out)| {
+        let setups = setup_faces(
+            &verts[b * stride..(b + 1) * stride],
+            faces.indices(),
+            T::of(params.blur_px),
+            s.width,
+            s.height,
+        );
+        rasterize_mesh(&setups, params, out);
+    });
+    Ok(Fragments { ids: Arc::new(ids), faces: faces.clone(), settings: s, batch })
+}

@@ -1,0 +1,87 @@
+//! The floating-point scalar the kernels are generic over (`f32` for speed, `f64` for
+//! finite-difference gradient checks).
+
+use std::fmt::Debug;
+use std::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub, SubAssign};
+
+/// A real scalar type the rasterizer kernels run on: implemented for `f32` and `f64`.
+pub trait Real:
+    Copy
+    + Debug
+    + Default
+    + PartialOrd
+    + Send
+    + Sync
+    + 'static
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + AddAssign
+    + SubAssign
+    + MulAssign
+    + candle_core::WithDType
+{
+    /// Zero.
+    const ZERO: Self;
+    /// One.
+    const ONE: Self;
+    /// Converts from `f64` (rounding for `f32`).
+    fn of(x: f64) -> Self;
+    /// Converts to `f64`.
+    fn f64(self) -> f64;
+    /// `e^self`.
+    fn exp(self) -> Self;
+    /// Square root.
+    fn sqrt(self) -> Self;
+    /// The larger of two values (NaN-free inputs assumed).
+    #[inline]
+    fn max_r(self, other: Self) -> Self {
+        if self > other { self } else { other }
+    }
+    /// The smaller of two values (NaN-free inputs assumed).
+    #[inline]
+    fn min_r(self, other: Self) -> Self {
+        if self < other { self } else { other }
+    }
+    /// Whether the value is finite.
+    fn finite(self) -> bool;
+    /// Largest integer not greater than the value.
+    fn floor(self) -> Self;
+}
+
+macro_rules! impl_real {
+    ($t:ty) => {
+        impl Real for $t {
+            const ZERO: Self = 0.0;
+            const ONE: Self = 1.0;
+            #[inline]
+            fn of(x: f64) -> Self {
+                x as $t
+            }
+            #[inline]
+            fn f64(self) -> f64 {
+                self as f64
+            }
+            #[inline]
+            fn exp(self) -> Self {
+                <$t>::exp(self)
+            }
+            #[inline]
+            fn sqrt(self) -> Self {
+                <$t>::sqrt(self)
+            }
+            #[inline]
+            fn finite(self) -> bool {
+                self.is_finite()
+            }
+            #[inline]
+            fn floor(self) -> Self {
+                <$t>::floor(self)
+            }
+        }
+    };
+}
+impl_real!(f32);
+impl_real!(f64);

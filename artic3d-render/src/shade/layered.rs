@@ -1,0 +1,304 @@
+//! Layered RGB blending (Monnier et al., UNICORN): front-to-back "over" compositing of the K
+//! fragments with occupancy `α_k = exp(−max(dist_k, 0) / σ)`.
+
+use candle_core::backend::BackendStorage;
+use candle_core::{CpuStorage, CustomOp2, DType, Layout, Shape, Tensor};
+
+use super::driver::{accumulate, for_each_band, storage_slice};
+use super::silhouette::check_sigma;
+use crate::error::{RenderError, Result};
+use crate::raster::Fragments;
+use crate::raster::geometry::{FaceSetup, Sample, add_bary_grad, add_d2_grad, sample};
+use crate::raster::input::{check_finite, check_vertex_shape, float_dtype, to_vec};
+use crate::raster::kernel::EMPTY;
+use crate::real::Real;
+
+/// Differentiable layered blend of per-vertex attributes: `[B, H, W, C + 1]`, the C blended
+/// channels followed by alpha.
+///
+/// With the pixel's fragments sorted front to back, `α_k = exp(−max(dist_k, 0)/σ)` (1 inside a
+/// face, decaying with the squared NDC distance outside), colour `c_k` interpolated from the
+/// face's vertex attributes with clipped barycentrics, and transmittance `T_1 = 1`,
+/// `T_{k+1} = T_k (1 − α_k)`:
+/// `out = Σ_k T_k α_k c_k + T_{K+1} background`, `alpha = 1 − T_{K+1}`.
+///
+/// `colors` is `[B, V, C]` (any C ≥ 1: RGB, features, part one-hots), `background` has C
+/// values (one colour for the batch) or B·C values (one per mesh) and gets no gradient.
+/// Gradients flow to `screen_verts` (x, y) and `colors`.
+///
+/// # Errors
+/// A bad sigma, shape or dtype, or non-finite colours.
+pub fn layered_rgb(
+    screen_verts: &Tensor,
+    colors: &Tensor,
+    frags: &Fragments,
+    sigma: f64,
+    background: &[f64],
+) -> Result<Tensor> {
+    check_sigma(sigma)?;
+    let batch = check_vertex_shape(screen_verts, &frags.faces, "screen vertices")?;
+    let dtype = float_dtype(screen_verts, "screen vertices")?;
+    let cd = colors.dims();
+    if cd.len() != 3 || cd[0] != batch || cd[1] != frags.faces.num_vertices() || cd[2] == 0 || batch != frags.batch {
+        return Err(RenderError::Shape {
+            what: "colors",
+            expected: format!("[{}, {}, C] with C >= 1, matching the rasterized batch", frags.batch, frags.faces.num_vertices()),
+            got: cd.to_vec(),
+        });
+    }
+    if colors.dtype() != dtype {
+        return Err(RenderError::DType { what: "colors", got: colors.dtype() });
+    }
+    let channels = cd[2];
+    let background = match background.len() {
+        n if n == channels => background.repeat(batch),
+        n if n == channels * batch => background.to_vec(),
+        n => {
+            return Err(RenderError::Shape {
+                what: "background",
+                expected: format!("{channels} or {} values", channels * batch),
+                got: vec![n],
+            });
+        }
+    };
+    if background.iter().any(|x| !x.is_finite()) {
+        return Err(RenderError::InvalidSetting("background colour must be finite".into()));
+    }
+    match dtype {
+        DType::F64 => check_finite(&to_vec::<f64>(colors, "colors")?, cd[1], channels, "colour")?,
+        _ => check_finite(&to_vec::<f32>(colors, "colors")?, cd[1], channels, "colour")?,
+    }
+    let op = LayeredOp {
+        frags: frags.clone(),
+        sigma_px: sigma * frags.settings.ndc2_to_px2(),
+        channels,
+        background,
+    };
+    Ok(screen_verts.contiguous()?.apply_op2(&colors.contiguous()?, op)?)
+}
+
+struct LayeredOp {
+    frags: Fragments,
+    sigma_px: f64,
+    channels: usize,
+    /// `[B, C]`.
+    background: Vec<f64>,
+}
+
+/// One fragment of a pixel, as the backward pass needs it.
+struct Layer<T> {
+    id: u32,
+    smp: Sample<T>,
+    alpha: T,
+    trans: T,
+}
+
+impl LayeredOp {
+    /// Collects the visible layers of a pixel (stopping after the first opaque one) and their
+    /// colours into `cols` (`layers × C`). Returns the final transmittance.
+    #[allow(clippy::too_many_arguments)]
+    fn layers<T: Real>(
+        &self,
+        setups: &[Option<FaceSetup<T>>],
+        ids: &[u32],
+        colors: &[T],
+        px: T,
+        py: T,
+        out: &mut Vec<Layer<T>>,
+        cols: &mut Vec<T>,
+    ) -> T {
+        let faces = self.frags.faces.indices();
+        let c = self.channels;
+        let inv_sigma = T::of(1.0 / self.sigma_px);
+        out.clear();
+        cols.clear();
+        let mut trans = T::ONE;
+        for &id in ids {
+            if id == EMPTY {
+                break;
+            }
+            let Some(f) = setups[id as usize].as_ref() else { continue };
+            let smp = sample(f, px, py);
+            let alpha = if smp.inside { T::ONE } else { (-smp.d2 * inv_sigma).exp() };
+            let tri = &faces[id as usize];
+            for ch in 0..c {
+                let mut v = T::ZERO;
+                for (j, &vi) in tri.iter().enumerate() {
+                    v += smp.bc[j] * colors[vi as usize * c + ch];
+                }
+                cols.push(v);
+            }
+            out.push(Layer { id, smp, alpha, trans });
+            trans *= T::ONE - alpha;
+            if trans == T::ZERO {
+                break;
+            }
+        }
+        trans
+    }
+
+    fn forward<T: Real>(&self, verts: &[T], colors: &[T]) -> Vec<T> {
+        let fr = &self.frags;
+        let s = fr.settings;
+        let (h, w, k, c) = (s.height, s.width, s.faces_per_pixel, self.channels);
+        let nv = fr.faces.num_vertices();
+        let setups: Vec<_> = (0..fr.batch).map(|b| fr.setups::<T>(verts, b)).collect();
+        let mut out = vec![T::ZERO; fr.batch * h * w * (c + 1)];
+        for_each_band(&mut out, h, w, c + 1, |b, y0, rows| {
+            let mut layers = Vec::with_capacity(k);
+            let mut cols = Vec::with_capacity(k * c);
+            let colors = &colors[b * nv * c..(b + 1) * nv * c];
+            for (i, o) in rows.chunks_exact_mut(c + 1).enumerate() {
+                let (row, col) = (y0 + i / w, i % w);
+                let base = ((b * h + row) * w + col) * k;
+                let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
+                let trans = self.layers(&setups[b], &fr.ids[base..base + k], colors, px, py, &mut layers, &mut cols);
+                for (l, layer) in layers.iter().enumerate() {
+                    let wgt = layer.trans * layer.alpha;
+                    for ch in 0..c {
+                        o[ch] += wgt * cols[l * c + ch];
+                    }
+                }
+                for ch in 0..c {
+                    o[ch] += trans * T::of(self.background[b * c + ch]);
+                }
+                o[c] = T::ONE - trans;
+            }
+        });
+        out
+    }
+
+    /// Returns `[B, V, 3 + C]`-shaped gradients: positions (x, y, z = 0) then colours.
+    fn backward<T: Real>(&self, verts: &[T], colors: &[T], grad: &[T]) -> Vec<T> {
+        let fr = &self.frags;
+        let s = fr.settings;
+        let (h, w, k, c) = (s.height, s.width, s.faces_per_pixel, self.channels);
+        let nv = fr.faces.num_vertices();
+        let faces = fr.faces.indices();
+        let inv_sigma = T::of(1.0 / self.sigma_px);
+        let setups: Vec<_> = (0..fr.batch).map(|b| fr.setups::<T>(verts, b)).collect();
+        accumulate(fr.batch, h, nv * (3 + c), |b, rows, acc| {
+            let (acc_pos, acc_col) = acc.split_at_mut(nv * 3);
+            let setups = &setups[b];
+            let colors = &colors[b * nv * c..(b + 1) * nv * c];
+            let mut layers = Vec::with_capacity(k);
+            let mut cols = Vec::with_capacity(k * c);
+            let mut behind = vec![T::ZERO; c];
+            let mut g_bc = [T::ZERO; 3];
+            for row in rows {
+                for col in 0..w {
+                    let pix = (b * h + row) * w + col;
+                    let g = &grad[pix * (c + 1)..(pix + 1) * (c + 1)];
+                    if g.iter().all(|&x| x == T::ZERO) {
+                        continue;
+                    }
+                    let base = pix * k;
+                    let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
+                    self.layers(setups, &fr.ids[base..base + k], colors, px, py, &mut layers, &mut cols);
+                    // Back-to-front sweep: `behind` = colour seen behind layer l, `rest` = its
+                    // transmittance.
+                    for ch in 0..c {
+                        behind[ch] = T::of(self.background[b * c + ch]);
+                    }
+                    let mut rest = T::ONE;
+                    for (l, layer) in layers.iter().enumerate().rev() {
+                        let ck = &cols[l * c..(l + 1) * c];
+                        let mut contrast = T::ZERO;
+                        for ch in 0..c {
+                            contrast += g[ch] * (ck[ch] - behind[ch]);
+                        }
+                        let g_alpha = layer.trans * (contrast + g[c] * rest);
+                        let tri = &faces[layer.id as usize];
+                        let mut corner = [[T::ZERO; 2]; 3];
+                        if !layer.smp.inside {
+                            // α = exp(−d²/σ): dα/dd² = −α/σ (0 inside, where α ≡ 1).
+                            add_d2_grad(&layer.smp, px, py, -g_alpha * layer.alpha * inv_sigma, &mut corner);
+                        }
+                        // Colour: c_k = Σ b̂_i a_i.
+                        let wgt = layer.trans * layer.alpha;
+                        for j in 0..3 {
+                            g_bc[j] = T::ZERO;
+                        }
+                        for (j, &vi) in tri.iter().enumerate() {
+                            let a = &colors[vi as usize * c..(vi as usize + 1) * c];
+                            let dst = &mut acc_col[vi as usize * c..(vi as usize + 1) * c];
+                            for ch in 0..c {
+                                dst[ch] += wgt * layer.smp.bc[j] * g[ch];
+                                g_bc[j] += wgt * g[ch] * a[ch];
+                            }
+                        }
+                        if let Some(f) = setups[layer.id as usize].as_ref() {
+                            add_bary_grad(f, &layer.smp, g_bc, &mut corner);
+                        }
+                        for (cg, &vi) in corner.iter().zip(tri) {
+                            acc_pos[vi as usize * 3] += cg[0];
+                            acc_pos[vi as usize * 3 + 1] += cg[1];
+                        }
+                        for ch in 0..c {
+                            behind[ch] = layer.alpha * ck[ch] + (T::ONE - layer.alpha) * behind[ch];
+                        }
+                        rest *= T::ONE - layer.alpha;
+                    }
+                }
+            }
+        })
+    }
+}
+
+impl CustomOp2 for LayeredOp {
+    fn name(&self) -> &'static str {
+        "artic3d-layered-rgb"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let st = self.frags.settings;
+        let shape = Shape::from((self.frags.batch, st.height, st.width, self.channels + 1));
+        let out = match (s1.dtype(), s2.dtype()) {
+            (DType::F32, DType::F32) => {
+                CpuStorage::F32(self.forward(storage_slice::<f32>(s1, l1)?, storage_slice::<f32>(s2, l2)?))
+            }
+            (DType::F64, DType::F64) => {
+                CpuStorage::F64(self.forward(storage_slice::<f64>(s1, l1)?, storage_slice::<f64>(s2, l2)?))
+            }
+            (dt, _) => return Err(candle_core::Error::UnsupportedDTypeForOp(dt, "artic3d-layered-rgb")),
+        };
+        Ok((out, shape))
+    }
+
+    fn bwd(
+        &self,
+        verts: &Tensor,
+        colors: &Tensor,
+        _res: &Tensor,
+        grad_res: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        let (b, nv, c) = (self.frags.batch, self.frags.faces.num_vertices(), self.channels);
+        let both = match verts.dtype() {
+            DType::F64 => {
+                let g = self.backward(
+                    &verts.flatten_all()?.to_vec1::<f64>()?,
+                    &colors.flatten_all()?.to_vec1::<f64>()?,
+                    &grad_res.flatten_all()?.to_vec1::<f64>()?,
+                );
+                Tensor::from_vec(g, (b, nv * (3 + c)), verts.device())?
+            }
+            _ => {
+                let g = self.backward(
+                    &verts.flatten_all()?.to_vec1::<f32>()?,
+                    &colors.flatten_all()?.to_vec1::<f32>()?,
+                    &grad_res.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?,
+                );
+                Tensor::from_vec(g, (b, nv * (3 + c)), verts.device())?
+            }
+        };
+        let g_pos = both.narrow(1, 0, nv * 3)?.reshape((b, nv, 3))?;
+        let g_col = both.narrow(1, nv * 3, nv * c)?.reshape((b, nv, c))?;
+        Ok((Some(g_pos), Some(g_col)))
+    }
+}

@@ -1,0 +1,168 @@
+//! Soft silhouette: pytorch3d's sigmoid blend, `α = 1 − Π_k (1 − sigmoid(−dist_k / σ))`.
+
+use candle_core::backend::BackendStorage;
+use candle_core::{CpuStorage, CustomOp1, DType, Layout, Shape, Tensor};
+
+use super::driver::{accumulate, for_each_band, storage_slice};
+use crate::error::{RenderError, Result};
+use crate::raster::Fragments;
+use crate::raster::geometry::{add_d2_grad, sample};
+use crate::raster::input::{check_vertex_shape, float_dtype};
+use crate::raster::kernel::EMPTY;
+use crate::real::Real;
+
+/// Differentiable soft silhouette of rasterized meshes: `[B, H, W]`, in [0, 1].
+///
+/// For the K fragments of a pixel with signed squared distances `dist_k` (NDC², negative
+/// inside), `p_k = sigmoid(−dist_k / σ)` and the pixel's value is `1 − Π_k (1 − p_k)`
+/// (pytorch3d's `SoftSilhouetteShader`). Gradients flow to `screen_verts` (x and y; depth only
+/// orders the fragments). `screen_verts` must be the tensor that `frags` was rasterized from
+/// (or a perturbation of it: the fragments are held fixed).
+///
+/// # Errors
+/// `sigma` not positive and finite, or `screen_verts` of the wrong shape or dtype.
+pub fn soft_silhouette(screen_verts: &Tensor, frags: &Fragments, sigma: f64) -> Result<Tensor> {
+    check_sigma(sigma)?;
+    check_vertex_shape(screen_verts, &frags.faces, "screen vertices")?;
+    float_dtype(screen_verts, "screen vertices")?;
+    if screen_verts.dim(0)? != frags.batch {
+        return Err(RenderError::Shape {
+            what: "screen vertices",
+            expected: format!("a batch of {} (as rasterized)", frags.batch),
+            got: screen_verts.dims().to_vec(),
+        });
+    }
+    let op = SilhouetteOp { frags: frags.clone(), sigma_px: sigma * frags.settings.ndc2_to_px2() };
+    Ok(screen_verts.contiguous()?.apply_op1(op)?)
+}
+
+pub(crate) fn check_sigma(sigma: f64) -> Result<()> {
+    if sigma.is_finite() && sigma > 0.0 {
+        Ok(())
+    } else {
+        Err(RenderError::InvalidSetting(format!("sigma must be positive and finite, got {sigma}")))
+    }
+}
+
+struct SilhouetteOp {
+    frags: Fragments,
+    sigma_px: f64,
+}
+
+/// `1 − sigmoid(−x) = sigmoid(x)` computed without cancellation.
+#[inline]
+fn one_minus_p<T: Real>(x: T) -> T {
+    T::ONE / (T::ONE + (-x).exp())
+}
+
+impl SilhouetteOp {
+    fn forward<T: Real>(&self, verts: &[T]) -> Vec<T> {
+        let fr = &self.frags;
+        let s = fr.settings;
+        let (h, w, k) = (s.height, s.width, s.faces_per_pixel);
+        let inv_sigma = T::of(1.0 / self.sigma_px);
+        let setups: Vec<_> = (0..fr.batch).map(|b| fr.setups::<T>(verts, b)).collect();
+        let mut out = vec![T::ZERO; fr.batch * h * w];
+        for_each_band(&mut out, h, w, 1, |b, y0, rows| {
+            let setups = &setups[b];
+            for (i, o) in rows.iter_mut().enumerate() {
+                let (row, col) = (y0 + i / w, i % w);
+                let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
+                let base = ((b * h + row) * w + col) * k;
+                let mut prod = T::ONE;
+                for &id in &fr.ids[base..base + k] {
+                    if id == EMPTY {
+                        break;
+                    }
+                    let Some(f) = setups[id as usize].as_ref() else { continue };
+                    let smp = sample(f, px, py);
+                    let dist = if smp.inside { -smp.d2 } else { smp.d2 };
+                    prod *= one_minus_p(dist * inv_sigma);
+                }
+                *o = T::ONE - prod;
+            }
+        });
+        out
+    }
+
+    fn backward<T: Real>(&self, verts: &[T], grad: &[T]) -> Vec<T> {
+        let fr = &self.frags;
+        let s = fr.settings;
+        let (h, w, k) = (s.height, s.width, s.faces_per_pixel);
+        let nv = fr.faces.num_vertices();
+        let inv_sigma = T::of(1.0 / self.sigma_px);
+        let faces = fr.faces.indices();
+        let setups: Vec<_> = (0..fr.batch).map(|b| fr.setups::<T>(verts, b)).collect();
+        accumulate(fr.batch, h, nv * 3, |b, rows, acc| {
+            let setups = &setups[b];
+            let mut layer = Vec::with_capacity(k);
+            for row in rows {
+                for col in 0..w {
+                    let g = grad[(b * h + row) * w + col];
+                    if g == T::ZERO {
+                        continue;
+                    }
+                    let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
+                    let base = ((b * h + row) * w + col) * k;
+                    layer.clear();
+                    let mut prod = T::ONE;
+                    for &id in &fr.ids[base..base + k] {
+                        if id == EMPTY {
+                            break;
+                        }
+                        let Some(f) = setups[id as usize].as_ref() else { continue };
+                        let smp = sample(f, px, py);
+                        let dist = if smp.inside { -smp.d2 } else { smp.d2 };
+                        let q = one_minus_p(dist * inv_sigma);
+                        prod *= q;
+                        layer.push((id, smp, T::ONE - q));
+                    }
+                    for (id, smp, p) in &layer {
+                        // dα/d dist = −p (1 − α) / σ; d dist / d d² = ∓1.
+                        let sign = if smp.inside { -T::ONE } else { T::ONE };
+                        let scale = -g * *p * prod * inv_sigma * sign;
+                        let mut corner = [[T::ZERO; 2]; 3];
+                        add_d2_grad(smp, px, py, scale, &mut corner);
+                        for (c, &vi) in corner.iter().zip(&faces[*id as usize]) {
+                            acc[vi as usize * 3] += c[0];
+                            acc[vi as usize * 3 + 1] += c[1];
+                        }
+                    }
+                }
+            }
+        })
+    }
+}
+
+impl CustomOp1 for SilhouetteOp {
+    fn name(&self) -> &'static str {
+        "artic3d-soft-silhouette"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let s = self.frags.settings;
+        let shape = Shape::from((self.frags.batch, s.height, s.width));
+        let out = match storage.dtype() {
+            DType::F32 => CpuStorage::F32(self.forward(storage_slice::<f32>(storage, layout)?)),
+            DType::F64 => CpuStorage::F64(self.forward(storage_slice::<f64>(storage, layout)?)),
+            dt => return Err(candle_core::Error::UnsupportedDTypeForOp(dt, "artic3d-soft-silhouette")),
+        };
+        Ok((out, shape))
+    }
+
+    fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        let grad = match arg.dtype() {
+            DType::F64 => {
+                let v = arg.flatten_all()?.to_vec1::<f64>()?;
+                let g = grad_res.flatten_all()?.to_vec1::<f64>()?;
+                Tensor::from_vec(self.backward(&v, &g), arg.shape(), arg.device())?
+            }
+            _ => {
+                let v = arg.flatten_all()?.to_vec1::<f32>()?;
+                let g = grad_res.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
+                Tensor::from_vec(self.backward(&v, &g), arg.shape(), arg.device())?
+            }
+        };
+        Ok(Some(grad))
+    }
+}
