@@ -24,6 +24,8 @@ pub(crate) struct FaceSetup<T> {
     /// Altitude of corner i above its opposite edge: `b_i · alt[i]` is the signed distance to
     /// the line of that edge (positive on the triangle's side).
     pub alt: [T; 3],
+    /// 1 / |edge e|² for edge e from corner e to corner (e + 1) % 3.
+    pub inv_len2: [T; 3],
     /// Inclusive pixel bounds `[x0, x1, y0, y1]` of the bbox grown by the blur radius.
     pub bbox: [i32; 4],
 }
@@ -52,6 +54,11 @@ pub(crate) fn setup_face<T: Real>(
     let mut gy = [T::ZERO; 3];
     let mut g0 = [T::ZERO; 3];
     let mut alt = [T::ZERO; 3];
+    let mut inv_len2 = [T::ZERO; 3];
+    for e in 0..3 {
+        let d = sub(v[(e + 1) % 3], v[e]);
+        inv_len2[e] = T::ONE / (d[0] * d[0] + d[1] * d[1]);
+    }
     for i in 0..3 {
         let a = v[(i + 1) % 3];
         let b = v[(i + 2) % 3];
@@ -68,10 +75,10 @@ pub(crate) fn setup_face<T: Real>(
     let ymin = v[0][1].min_r(v[1][1]).min_r(v[2][1]) - r;
     let ymax = v[0][1].max_r(v[1][1]).max_r(v[2][1]) + r;
     // Pixel j has its centre at j + 0.5.
-    let x0 = ceil_index(xmin.f64() - 0.5).max(0);
-    let x1 = floor_index(xmax.f64() - 0.5).min(width as i64 - 1);
-    let y0 = ceil_index(ymin.f64() - 0.5).max(0);
-    let y1 = floor_index(ymax.f64() - 0.5).min(height as i64 - 1);
+    let x0 = (floor_index(xmin - T::of(0.5)) + 1).max(0);
+    let x1 = floor_index(xmax - T::of(0.5)).min(width as i64 - 1);
+    let y0 = (floor_index(ymin - T::of(0.5)) + 1).max(0);
+    let y1 = floor_index(ymax - T::of(0.5)).min(height as i64 - 1);
     if x0 > x1 || y0 > y1 {
         return None;
     }
@@ -82,16 +89,17 @@ pub(crate) fn setup_face<T: Real>(
         gy,
         g0,
         alt,
+        inv_len2,
         bbox: [x0 as i32, x1 as i32, y0 as i32, y1 as i32],
     })
 }
 
-fn ceil_index(x: f64) -> i64 {
-    x.ceil().clamp(-1.0e9, 1.0e9) as i64
-}
-
-fn floor_index(x: f64) -> i64 {
-    x.floor().clamp(-1.0e9, 1.0e9) as i64
+/// `floor(x)` as an integer, saturating far outside any image (no libm call).
+#[inline]
+pub(crate) fn floor_index<T: Real>(x: T) -> i64 {
+    let x = x.max_r(T::of(-1e9)).min_r(T::of(1e9)).f64();
+    let i = x as i64;
+    if (i as f64) > x { i - 1 } else { i }
 }
 
 #[inline]
@@ -142,6 +150,11 @@ pub(crate) fn sample<T: Real>(f: &FaceSetup<T>, px: T, py: T) -> Sample<T> {
     sample_with_bary(f, b, px, py)
 }
 
+/// Evaluation of a face at a pixel centre whose barycentrics `b` are known.
+///
+/// The nearest boundary point is found from the sign pattern of `b`, exactly: inside, it is
+/// the foot of the perpendicular on the nearest edge line; outside one edge only, it lies on
+/// that edge; outside two, on one of the two edges meeting at the remaining corner.
 #[inline]
 pub(crate) fn sample_with_bary<T: Real>(f: &FaceSetup<T>, b: [T; 3], px: T, py: T) -> Sample<T> {
     let inside = b[0] > T::ZERO && b[1] > T::ZERO && b[2] > T::ZERO;
@@ -149,29 +162,43 @@ pub(crate) fn sample_with_bary<T: Real>(f: &FaceSetup<T>, b: [T; 3], px: T, py: 
     let s = (w[0] + w[1] + w[2]).max_r(T::of(1e-5));
     let inv_s = T::ONE / s;
     let bc = [w[0] * inv_s, w[1] * inv_s, w[2] * inv_s];
-    let mut best = (T::of(f64::MAX), 0usize, T::ZERO, [T::ZERO; 2]);
-    for e in 0..3 {
-        let a = f.v[e];
-        let bb = f.v[(e + 1) % 3];
-        let ab = sub(bb, a);
-        let ap = [px - a[0], py - a[1]];
-        let len2 = ab[0] * ab[0] + ab[1] * ab[1];
-        let t = if len2 > T::ZERO {
-            ((ap[0] * ab[0] + ap[1] * ab[1]) / len2)
-                .max_r(T::ZERO)
-                .min_r(T::ONE)
-        } else {
-            T::ZERO
-        };
-        let q = [a[0] + t * ab[0], a[1] + t * ab[1]];
-        let dx = px - q[0];
-        let dy = py - q[1];
-        let d2 = dx * dx + dy * dy;
-        if d2 < best.0 {
-            best = (d2, e, t, q);
+    // Edge e runs from corner e to corner e + 1 and is opposite corner e + 2.
+    let (edge, (d2, t, q)) = if inside {
+        let dl = [b[0] * f.alt[0], b[1] * f.alt[1], b[2] * f.alt[2]];
+        let i = if dl[0] <= dl[1] && dl[0] <= dl[2] { 0 } else if dl[1] <= dl[2] { 1 } else { 2 };
+        let e = (i + 1) % 3;
+        (e, segment(f, e, px, py))
+    } else {
+        let neg = [b[0] <= T::ZERO, b[1] <= T::ZERO, b[2] <= T::ZERO];
+        match (neg[0] as u8) + (neg[1] as u8) + (neg[2] as u8) {
+            1 => {
+                let i = if neg[0] { 0 } else if neg[1] { 1 } else { 2 };
+                let e = (i + 1) % 3;
+                (e, segment(f, e, px, py))
+            }
+            _ => {
+                // Corner k is the only one on the positive side: edges k and k + 2 meet there.
+                let k = if !neg[0] { 0 } else if !neg[1] { 1 } else { 2 };
+                let (e1, e2) = (k, (k + 2) % 3);
+                let s1 = segment(f, e1, px, py);
+                let s2 = segment(f, e2, px, py);
+                if s1.0 <= s2.0 { (e1, s1) } else { (e2, s2) }
+            }
         }
-    }
-    Sample { b, bc, inv_s, inside, d2: best.0, edge: best.1, t: best.2, q: best.3 }
+    };
+    Sample { b, bc, inv_s, inside, d2, edge, t, q }
+}
+
+/// Squared distance from `(px, py)` to edge `e`, the clamped parameter and the nearest point.
+#[inline]
+fn segment<T: Real>(f: &FaceSetup<T>, e: usize, px: T, py: T) -> (T, T, [T; 2]) {
+    let a = f.v[e];
+    let bb = f.v[(e + 1) % 3];
+    let ab = sub(bb, a);
+    let t = (((px - a[0]) * ab[0] + (py - a[1]) * ab[1]) * f.inv_len2[e]).max_r(T::ZERO).min_r(T::ONE);
+    let q = [a[0] + t * ab[0], a[1] + t * ab[1]];
+    let (dx, dy) = (px - q[0], py - q[1]);
+    (dx * dx + dy * dy, t, q)
 }
 
 /// Depth at a sample from clipped barycentrics: affine (orthographic) or perspective-correct.

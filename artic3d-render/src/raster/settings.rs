@@ -7,8 +7,8 @@ use crate::error::{RenderError, Result};
 /// How to rasterize: image size, fragments per pixel and blur radius.
 ///
 /// Distances follow pytorch3d: `blur_radius` is a **squared** distance in NDC units, where the
-/// shorter image side spans 2. The method sets `blur_radius = ln(1/1e-4 − 1)·σ ≈ 9.21σ`
-/// (silhouette) — see [`RasterSettings::for_sigma`].
+/// shorter image side spans 2. The method sets `blur_radius = ½·ln(1/1e-4 − 1)·σ ≈ 4.6σ` —
+/// see [`RasterSettings::for_sigma`].
 ///
 /// ```
 /// use artic3d_render::RasterSettings;
@@ -49,15 +49,15 @@ impl RasterSettings {
         Self { width, height, ..Self::default() }
     }
 
-    /// Soft rasterization settings for sigma `sigma` (NDC²), as the method sets them:
-    /// `blur_radius = ln(1/1e-4 − 1)·σ`, the distance beyond which a face's sigmoid
-    /// probability falls below 1e-4.
+    /// Soft rasterization settings for sigma `sigma` (NDC²), as the method's
+    /// `set_sigma_gamma` sets them: `blur_radius = ½·ln(1/1e-4 − 1)·σ ≈ 4.6σ` (σ = 1e-4 at
+    /// 512 px reaches about 5.5 px).
     pub fn for_sigma(width: usize, height: usize, faces_per_pixel: usize, sigma: f64) -> Self {
         Self {
             width,
             height,
             faces_per_pixel,
-            blur_radius: (1.0f64 / 1e-4 - 1.0).ln() * sigma,
+            blur_radius: 0.5 * (1.0f64 / 1e-4 - 1.0).ln() * sigma,
             perspective_correct: false,
         }
     }
