@@ -37,7 +37,7 @@
 //! ```
 #![deny(missing_docs)]
 
-// pub mod asset;
+pub mod asset;
 mod camera;
 mod error;
 mod faces;
