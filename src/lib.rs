@@ -1,1 +1,32 @@
-//! placeholder
+//! # artic3d
+//!
+//! Articulated, textured, animatable 3D animals from 10–45 photos of one species: an
+//! implementation of ARTIC3D (NeurIPS 2023) in Rust on [Candle](https://github.com/huggingface/candle).
+//!
+//! This facade re-exports the workspace crates:
+//!
+//! | module | crate | what works today |
+//! |---|---|---|
+//! | [`render`] | `artic3d-render` | differentiable rasterizer (soft silhouette, layered RGB), hard render, cameras, glTF loading and skinning, dataset synthesis |
+//! | [`core`] | `artic3d-core` | not yet implemented (articulated model, losses, optimisation) |
+//! | [`skeleton`] | `artic3d-skeleton` | not yet implemented (skeleton type and discovery) |
+//! | [`diffusion`] | `artic3d-diffusion` | not yet implemented (SD 2.1, DINO, CLIP, DASS) |
+//!
+//! The `artic3d` binary (feature `cli`, on by default) offers `artic3d synth` and
+//! `artic3d render`; see the README.
+//!
+//! ## Features
+//! - `cli` (default): the command-line program.
+//! - `cuda`, `metal`: forwarded to Candle.
+#![deny(missing_docs)]
+
+pub use artic3d_core as core;
+pub use artic3d_diffusion as diffusion;
+pub use artic3d_render as render;
+pub use artic3d_skeleton as skeleton;
+
+/// Dependencies whose types appear in this crate's API, so embedders use matching versions.
+pub mod external {
+    pub use candle_core;
+    pub use glam;
+}

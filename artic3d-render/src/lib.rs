@@ -43,11 +43,12 @@ mod error;
 mod faces;
 mod hard;
 pub mod image_io;
+pub mod preview;
 mod primitives;
 mod raster;
 mod real;
 mod shade;
-// pub mod synth;
+pub mod synth;
 
 pub use camera::{Camera, Projection};
 pub use error::{RenderError, Result};

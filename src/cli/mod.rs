@@ -1,0 +1,47 @@
+//! Command-line interface: argument definitions and dispatch.
+
+mod render;
+mod synth;
+
+use clap::{Parser, Subcommand};
+
+/// artic3d: articulated 3D animals from photos.
+#[derive(Debug, Parser)]
+#[command(name = "artic3d", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Render a rigged glTF into an annotated dataset (images/, masks/, gt.json).
+    Synth(synth::SynthArgs),
+    /// Render a mesh with a camera into a PNG (mask, soft silhouette, RGB or depth).
+    Render(render::RenderArgs),
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Synth(a) => synth::run(a),
+        Command::Render(a) => render::run(a),
+    }
+}
+
+/// Parses `WxH`.
+pub(crate) fn parse_size(s: &str) -> Result<(usize, usize), String> {
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("expected WIDTHxHEIGHT, got {s:?}"))?;
+    let w: usize = w.trim().parse().map_err(|_| format!("bad width in {s:?}"))?;
+    let h: usize = h.trim().parse().map_err(|_| format!("bad height in {s:?}"))?;
+    if w == 0 || h == 0 || w > 16384 || h > 16384 {
+        return Err(format!("image size must be 1..=16384 a side, got {w}x{h}"));
+    }
+    Ok((w, h))
+}
+
+/// Parses `A,B` into two floats.
+pub(crate) fn parse_pair(s: &str) -> Result<[f64; 2], String> {
+    let (a, b) = s.split_once(',').ok_or_else(|| format!("expected MIN,MAX, got {s:?}"))?;
+    Ok([a.trim().parse().map_err(|_| format!("bad number in {s:?}"))?, b.trim().parse().map_err(|_| format!("bad number in {s:?}"))?])
+}
