@@ -26,6 +26,10 @@ pub(crate) struct FaceSetup<T> {
     pub alt: [T; 3],
     /// 1 / |edge e|² for edge e from corner e to corner (e + 1) % 3.
     pub inv_len2: [T; 3],
+    /// Fill rule: whether a pixel centre exactly on the line opposite corner i (bᵢ = 0)
+    /// belongs to this face. Of two faces sharing an edge exactly one owns it (the one whose
+    /// outward normal points left, or up for horizontal edges), so meshes are watertight.
+    pub owns: [bool; 3],
     /// Inclusive pixel bounds `[x0, x1, y0, y1]` of the bbox grown by the blur radius.
     pub bbox: [i32; 4],
 }
@@ -90,6 +94,7 @@ pub(crate) fn setup_face<T: Real>(
         g0,
         alt,
         inv_len2,
+        owns: [0, 1, 2].map(|i| gx[i] > T::ZERO || (gx[i] == T::ZERO && gy[i] > T::ZERO)),
         bbox: [x0 as i32, x1 as i32, y0 as i32, y1 as i32],
     })
 }
@@ -121,7 +126,7 @@ pub(crate) struct Sample<T> {
     pub bc: [T; 3],
     /// 1 / Σ max(bᵢ, 0) (the clip normaliser; Σ max(b,0) ≥ 1 always).
     pub inv_s: T,
-    /// Whether the pixel centre is strictly inside.
+    /// Whether the pixel centre is inside (bᵢ > 0, or bᵢ = 0 on an owned edge).
     pub inside: bool,
     /// Unsigned squared distance to the nearest edge, pixels².
     pub d2: T,
@@ -143,6 +148,13 @@ pub(crate) fn barycentric<T: Real>(f: &FaceSetup<T>, px: T, py: T) -> [T; 3] {
     ]
 }
 
+/// The coverage test with the fill rule for centres exactly on an edge.
+#[inline]
+pub(crate) fn is_inside<T: Real>(f: &FaceSetup<T>, b: [T; 3]) -> bool {
+    let ok = |i: usize| b[i] > T::ZERO || (b[i] == T::ZERO && f.owns[i]);
+    ok(0) && ok(1) && ok(2)
+}
+
 /// Full evaluation of a face at a pixel centre (barycentrics, clip, edge distance).
 #[inline]
 pub(crate) fn sample<T: Real>(f: &FaceSetup<T>, px: T, py: T) -> Sample<T> {
@@ -157,7 +169,7 @@ pub(crate) fn sample<T: Real>(f: &FaceSetup<T>, px: T, py: T) -> Sample<T> {
 /// that edge; outside two, on one of the two edges meeting at the remaining corner.
 #[inline]
 pub(crate) fn sample_with_bary<T: Real>(f: &FaceSetup<T>, b: [T; 3], px: T, py: T) -> Sample<T> {
-    let inside = b[0] > T::ZERO && b[1] > T::ZERO && b[2] > T::ZERO;
+    let inside = is_inside(f, b);
     let w = [b[0].max_r(T::ZERO), b[1].max_r(T::ZERO), b[2].max_r(T::ZERO)];
     let s = (w[0] + w[1] + w[2]).max_r(T::of(1e-5));
     let inv_s = T::ONE / s;
@@ -169,6 +181,7 @@ pub(crate) fn sample_with_bary<T: Real>(f: &FaceSetup<T>, b: [T; 3], px: T, py: 
         let e = (i + 1) % 3;
         (e, segment(f, e, px, py))
     } else {
+        // bᵢ = 0 on an edge the face does not own counts as outside that edge (distance 0).
         let neg = [b[0] <= T::ZERO, b[1] <= T::ZERO, b[2] <= T::ZERO];
         match (neg[0] as u8) + (neg[1] as u8) + (neg[2] as u8) {
             1 => {

@@ -4,7 +4,7 @@
 
 use rayon::prelude::*;
 
-use super::geometry::{FaceSetup, barycentric, depth, floor_index, sample_with_bary, setup_face};
+use super::geometry::{FaceSetup, barycentric, depth, floor_index, is_inside, sample_with_bary, setup_face};
 use crate::real::Real;
 
 /// Marks an unused fragment slot.
@@ -121,8 +121,7 @@ fn rasterize_band<T: Real>(
                     px += T::ONE;
                     b = [b[0] + f.gx[0], b[1] + f.gx[1], b[2] + f.gx[2]];
                 }
-                let inside = b[0] > T::ZERO && b[1] > T::ZERO && b[2] > T::ZERO;
-                let z = if inside {
+                let z = if is_inside(f, b) {
                     depth(f, b, p.perspective)
                 } else {
                     if !soft {
