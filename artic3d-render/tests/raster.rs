@@ -417,7 +417,13 @@ fn soft_coverage_of_a_triangle_matches_the_analytic_integrals() {
     assert!((ds - want).abs() / want < 0.02, "dΣα/ds = {ds}, analytic {want}");
     let (tx, ty): (f64, f64) = (g.iter().step_by(3).sum(), g.iter().skip(1).step_by(3).sum());
     assert!(tx.abs() < 2e-3 * want && ty.abs() < 2e-3 * want, "translation gradient ({tx}, {ty})");
-    // The sigmoid profile is odd about the edge: Σα ≈ area, less a little at convex corners.
+    // The sigmoid profile is odd about a straight edge, so only the corners remain: outside,
+    // sectors of total angle 2π; inside, the inner parallel band shrinks at a rate of
+    // 2·Σ cot(θᵢ/2). Each contributes ∫ sigmoid(−t²/σ)·t dt = σ·ln2/2 per radian-equivalent:
+    // Σα = area + (π + Σ cot(θᵢ/2))·σ·ln 2.
+    let angles = [pi / 2.0, (19.3f64 / 20.0).atan(), (20.0f64 / 19.3).atan()];
+    let cot_sum: f64 = angles.iter().map(|t| 1.0 / (t / 2.0).tan()).sum();
+    let expect = area + (pi + cot_sum) * sigma_px * 2f64.ln();
     let sil = soft_silhouette(var.as_tensor(), &frags, sigma).unwrap().sum_all().unwrap().to_scalar::<f64>().unwrap();
-    assert!((sil - area).abs() / area < 0.03, "sigmoid Σα = {sil}, area {area}");
+    assert!((sil - expect).abs() / expect < 0.01, "sigmoid Σα = {sil}, analytic {expect}");
 }
