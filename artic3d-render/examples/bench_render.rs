@@ -47,10 +47,10 @@ static GLOBAL: Counting = Counting;
 
 /// 16 ellipsoids roughly shaped like a quadruped (centre, radii), in the method's unit cube.
 const PARTS: [([f64; 3], [f64; 3]); 16] = [
-    ([0.0, 0.1, 0.0], [0.45, 0.2, 0.2]),     // body
-    ([0.5, 0.3, 0.0], [0.12, 0.12, 0.1]),    // neck
-    ([0.65, 0.42, 0.0], [0.14, 0.12, 0.11]), // head
-    ([0.8, 0.38, 0.0], [0.08, 0.05, 0.05]),  // snout
+    ([0.0, 0.1, 0.0], [0.45, 0.2, 0.2]),      // body
+    ([0.5, 0.3, 0.0], [0.12, 0.12, 0.1]),     // neck
+    ([0.65, 0.42, 0.0], [0.14, 0.12, 0.11]),  // head
+    ([0.8, 0.38, 0.0], [0.08, 0.05, 0.05]),   // snout
     ([0.62, 0.58, 0.06], [0.03, 0.07, 0.03]), // ears
     ([0.62, 0.58, -0.06], [0.03, 0.07, 0.03]),
     ([0.35, -0.2, 0.12], [0.06, 0.16, 0.06]), // front legs, upper and lower
@@ -61,7 +61,7 @@ const PARTS: [([f64; 3], [f64; 3]); 16] = [
     ([-0.35, -0.5, 0.12], [0.05, 0.16, 0.05]),
     ([-0.35, -0.2, -0.12], [0.07, 0.16, 0.07]),
     ([-0.35, -0.5, -0.12], [0.05, 0.16, 0.05]),
-    ([-0.6, 0.2, 0.0], [0.16, 0.05, 0.05]),  // tail
+    ([-0.6, 0.2, 0.0], [0.16, 0.05, 0.05]), // tail
     ([-0.85, 0.3, 0.0], [0.12, 0.05, 0.05]),
 ];
 
@@ -145,10 +145,11 @@ fn main() {
         .unwrap_or(15usize);
     let size = 512;
     // `--only FACES,K,SIGMA` restricts the run to matching rows (for profiling).
-    let only: Option<(usize, usize, f64)> = args.iter().position(|a| a == "--only").and_then(|i| args.get(i + 1)).and_then(|v| {
-        let p: Vec<&str> = v.split(',').collect();
-        Some((p.first()?.parse().ok()?, p.get(1)?.parse().ok()?, p.get(2)?.parse().ok()?))
-    });
+    let only: Option<(usize, usize, f64)> =
+        args.iter().position(|a| a == "--only").and_then(|i| args.get(i + 1)).and_then(|v| {
+            let p: Vec<&str> = v.split(',').collect();
+            Some((p.first()?.parse().ok()?, p.get(1)?.parse().ok()?, p.get(2)?.parse().ok()?))
+        });
     let mut rows = Vec::new();
     for level in [3u32, 4] {
         let s = scene(level, size);
@@ -198,7 +199,17 @@ fn main() {
         for r in &rows {
             println!(
                 "| {} | {}x{} | {} | {:e} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} |",
-                r.0, r.1, r.2, r.3, r.4, name(r.5), r.6, r.10, r.7, r.8, r.9
+                r.0,
+                r.1,
+                r.2,
+                r.3,
+                r.4,
+                name(r.5),
+                r.6,
+                r.10,
+                r.7,
+                r.8,
+                r.9
             );
         }
     }

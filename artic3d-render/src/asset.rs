@@ -212,7 +212,9 @@ impl Asset {
                         let reader = ch.reader(|b| Some(&buffers[b.index()]));
                         let times: Vec<f32> = reader.read_inputs()?.collect();
                         let (property, values): (Property, Vec<[f32; 4]>) = match reader.read_outputs()? {
-                            ReadOutputs::Translations(it) => (Property::Translation, it.map(|v| [v[0], v[1], v[2], 0.0]).collect()),
+                            ReadOutputs::Translations(it) => {
+                                (Property::Translation, it.map(|v| [v[0], v[1], v[2], 0.0]).collect())
+                            }
                             ReadOutputs::Scales(it) => (Property::Scale, it.map(|v| [v[0], v[1], v[2], 0.0]).collect()),
                             ReadOutputs::Rotations(r) => (Property::Rotation, r.into_f32().collect()),
                             ReadOutputs::MorphTargetWeights(_) => return None,
@@ -236,7 +238,11 @@ impl Asset {
                         })
                     })
                     .collect();
-                Animation { name: a.name().map_or_else(|| format!("animation_{}", a.index()), str::to_owned), channels, duration }
+                Animation {
+                    name: a.name().map_or_else(|| format!("animation_{}", a.index()), str::to_owned),
+                    channels,
+                    duration,
+                }
             })
             .collect();
         let mut asset = Asset {
@@ -290,7 +296,8 @@ impl Asset {
         let skin = node.skin().map(|s| s.index()).filter(|_| joints.len() == n && weights.len() == n);
         self.joints.extend((0..n).map(|i| if skin.is_some() { joints[i] } else { [0; 4] }));
         self.weights.extend((0..n).map(|i| if skin.is_some() { weights[i] } else { [0.0; 4] }));
-        let idx: Vec<u32> = reader.read_indices().map(|i| i.into_u32().collect()).unwrap_or_else(|| (0..n as u32).collect());
+        let idx: Vec<u32> =
+            reader.read_indices().map(|i| i.into_u32().collect()).unwrap_or_else(|| (0..n as u32).collect());
         let material = prim.material();
         let pbr = material.pbr_metallic_roughness();
         let texture = pbr.base_color_texture().map(|t| t.texture().source().index()).filter(|&i| i < images.len());
@@ -312,7 +319,8 @@ impl Asset {
     /// Global (world) transforms of every node, for `animation` at `time` seconds (clamped to
     /// the animation's range), or the rest pose for `None`.
     pub fn node_transforms(&self, animation: Option<usize>, time: f32) -> Vec<Mat4> {
-        let mut trs: Vec<(Vec3, Quat, Vec3)> = self.nodes.iter().map(|n| (n.translation, n.rotation, n.scale)).collect();
+        let mut trs: Vec<(Vec3, Quat, Vec3)> =
+            self.nodes.iter().map(|n| (n.translation, n.rotation, n.scale)).collect();
         if let Some(anim) = animation.and_then(|a| self.animations.get(a)) {
             for ch in &anim.channels {
                 let Some(slot) = trs.get_mut(ch.node) else { continue };
@@ -378,10 +386,8 @@ impl Asset {
                         }
                         let mut p = Vec3::ZERO;
                         for (j, w) in js.iter().zip(ws) {
-                            if w > 0.0 {
-                                if let Some(m) = mats.get(*j as usize) {
-                                    p += w / total * m.transform_point3(self.positions[v]);
-                                }
+                            if let Some(m) = mats.get(*j as usize).filter(|_| w > 0.0) {
+                                p += w / total * m.transform_point3(self.positions[v]);
                             }
                         }
                         out[v] = p;

@@ -78,17 +78,45 @@ impl Camera {
 
     /// A perspective camera at `eye` looking at `target`, with vertical field of view
     /// `fov_y_deg` and the principal point at the image centre.
-    pub fn look_at_perspective(eye: DVec3, target: DVec3, up: DVec3, fov_y_deg: f64, width: usize, height: usize) -> Self {
+    pub fn look_at_perspective(
+        eye: DVec3,
+        target: DVec3,
+        up: DVec3,
+        fov_y_deg: f64,
+        width: usize,
+        height: usize,
+    ) -> Self {
         let f = height as f64 / 2.0 / (fov_y_deg.to_radians() / 2.0).tan();
-        Self::new(Projection::Perspective, f, f, width as f64 / 2.0, height as f64 / 2.0, Self::look_at_matrix(eye, target, up))
+        Self::new(
+            Projection::Perspective,
+            f,
+            f,
+            width as f64 / 2.0,
+            height as f64 / 2.0,
+            Self::look_at_matrix(eye, target, up),
+        )
     }
 
     /// An orthographic camera at `eye` looking at `target`, where `half_extent` world units
     /// span half the shorter image side (pytorch3d's `OrthographicCameras(focal_length=1)` at
     /// distance 5 is `half_extent = 1`).
-    pub fn look_at_orthographic(eye: DVec3, target: DVec3, up: DVec3, half_extent: f64, width: usize, height: usize) -> Self {
+    pub fn look_at_orthographic(
+        eye: DVec3,
+        target: DVec3,
+        up: DVec3,
+        half_extent: f64,
+        width: usize,
+        height: usize,
+    ) -> Self {
         let f = width.min(height) as f64 / 2.0 / half_extent;
-        Self::new(Projection::Orthographic, f, f, width as f64 / 2.0, height as f64 / 2.0, Self::look_at_matrix(eye, target, up))
+        Self::new(
+            Projection::Orthographic,
+            f,
+            f,
+            width as f64 / 2.0,
+            height as f64 / 2.0,
+            Self::look_at_matrix(eye, target, up),
+        )
     }
 
     /// The method's default view: orthographic, focal length 1 (NDC), at distance 5 on +Z
@@ -130,7 +158,9 @@ impl Camera {
         let r = DMat3::from_mat4(m);
         let err = (r * r.transpose() - DMat3::IDENTITY).to_cols_array().iter().fold(0.0f64, |a, x| a.max(x.abs()));
         if err > 1e-4 {
-            return Err(RenderError::InvalidCamera(format!("world_to_camera rotation is not orthonormal (error {err:.2e})")));
+            return Err(RenderError::InvalidCamera(format!(
+                "world_to_camera rotation is not orthonormal (error {err:.2e})"
+            )));
         }
         if self.world_to_camera[3] != [0.0, 0.0, 0.0, 1.0] {
             return Err(RenderError::InvalidCamera("the last row of world_to_camera must be [0, 0, 0, 1]".into()));
@@ -153,10 +183,16 @@ impl Camera {
     /// # Errors
     /// I/O, JSON or [`Camera::validate`] errors.
     pub fn from_json_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| RenderError::Io { action: "reading a camera", source, path: path.into() })?;
-        let value: serde_json::Value = serde_json::from_str(&text).map_err(|source| RenderError::Json { source, path: path.into() })?;
+        let text = std::fs::read_to_string(path).map_err(|source| RenderError::Io {
+            action: "reading a camera",
+            source,
+            path: path.into(),
+        })?;
+        let value: serde_json::Value =
+            serde_json::from_str(&text).map_err(|source| RenderError::Json { source, path: path.into() })?;
         let value = value.get("camera").cloned().unwrap_or(value);
-        let cam: Camera = serde_json::from_value(value).map_err(|source| RenderError::Json { source, path: path.into() })?;
+        let cam: Camera =
+            serde_json::from_value(value).map_err(|source| RenderError::Json { source, path: path.into() })?;
         cam.validate()?;
         Ok(cam)
     }
@@ -202,7 +238,9 @@ impl Camera {
         }
         let dev = verts.device();
         let dt = verts.dtype();
-        let mk = |v: Vec<f64>, s: (usize, usize, usize)| -> Result<Tensor> { Ok(Tensor::from_vec(v, s, dev)?.to_dtype(dt)?) };
+        let mk = |v: Vec<f64>, s: (usize, usize, usize)| -> Result<Tensor> {
+            Ok(Tensor::from_vec(v, s, dev)?.to_dtype(dt)?)
+        };
         let rot_t = mk(rot, (b, 3, 3))?;
         let pc = verts.contiguous()?.matmul(&rot_t)?.broadcast_add(&mk(trans, (b, 1, 3))?)?;
         let xy = pc.narrow(2, 0, 2)?;

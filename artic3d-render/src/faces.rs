@@ -34,11 +34,7 @@ impl Faces {
         for (face, tri) in indices.iter().enumerate() {
             for &i in tri {
                 if i as usize >= num_vertices {
-                    return Err(RenderError::FaceIndexOutOfRange {
-                        face,
-                        index: i64::from(i),
-                        vertices: num_vertices,
-                    });
+                    return Err(RenderError::FaceIndexOutOfRange { face, index: i64::from(i), vertices: num_vertices });
                 }
             }
         }
@@ -52,16 +48,10 @@ impl Faces {
     pub fn from_tensor(faces: &Tensor, num_vertices: usize) -> Result<Self> {
         let dims = faces.dims();
         if dims.len() != 2 || dims[1] != 3 {
-            return Err(RenderError::Shape {
-                what: "faces",
-                expected: "[F, 3]".into(),
-                got: dims.to_vec(),
-            });
+            return Err(RenderError::Shape { what: "faces", expected: "[F, 3]".into(), got: dims.to_vec() });
         }
         let flat: Vec<i64> = match faces.dtype() {
-            DType::U32 | DType::U8 | DType::I64 => {
-                faces.to_dtype(DType::I64)?.flatten_all()?.to_vec1()?
-            }
+            DType::U32 | DType::U8 | DType::I64 => faces.to_dtype(DType::I64)?.flatten_all()?.to_vec1()?,
             other => return Err(RenderError::DType { what: "faces", got: other }),
         };
         let mut out = Vec::with_capacity(dims[0]);
@@ -69,11 +59,7 @@ impl Faces {
             let mut tri = [0u32; 3];
             for (slot, &i) in tri.iter_mut().zip(c) {
                 if i < 0 || i as usize >= num_vertices {
-                    return Err(RenderError::FaceIndexOutOfRange {
-                        face,
-                        index: i,
-                        vertices: num_vertices,
-                    });
+                    return Err(RenderError::FaceIndexOutOfRange { face, index: i, vertices: num_vertices });
                 }
                 *slot = i as u32;
             }

@@ -42,7 +42,7 @@ impl HardFrame {
     /// [`RenderError::Shape`] if `attrs` is not a multiple of C or `background` is not C long.
     pub fn interpolate(&self, faces: &[[u32; 3]], attrs: &[f32], background: &[f32]) -> Result<Vec<f32>> {
         let c = background.len();
-        if c == 0 || attrs.len() % c != 0 {
+        if c == 0 || !attrs.len().is_multiple_of(c) {
             return Err(RenderError::Shape {
                 what: "attributes",
                 expected: format!("[V, {c}] with C = background length >= 1"),

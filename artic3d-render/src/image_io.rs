@@ -23,7 +23,11 @@ fn to_u8(x: f32) -> u8 {
 /// [`RenderError::Io`].
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|source| RenderError::Io { action: "creating a folder", source, path: parent.into() })?;
+        std::fs::create_dir_all(parent).map_err(|source| RenderError::Io {
+            action: "creating a folder",
+            source,
+            path: parent.into(),
+        })?;
     }
     let tmp = temp_path(path);
     std::fs::write(&tmp, bytes).map_err(|source| RenderError::Io { action: "writing", source, path: tmp.clone() })?;
@@ -49,7 +53,11 @@ where
 /// A size mismatch ([`RenderError::Shape`]), encoding or I/O errors.
 pub fn save_rgb_png(path: &Path, width: usize, height: usize, rgb: &[f32]) -> Result<()> {
     if rgb.len() != width * height * 3 {
-        return Err(RenderError::Shape { what: "RGB image", expected: format!("{height}x{width}x3 values"), got: vec![rgb.len()] });
+        return Err(RenderError::Shape {
+            what: "RGB image",
+            expected: format!("{height}x{width}x3 values"),
+            got: vec![rgb.len()],
+        });
     }
     let img: ImageBuffer<Rgb<u8>, Vec<u8>> =
         ImageBuffer::from_vec(width as u32, height as u32, rgb.iter().map(|&x| to_u8(x)).collect())
@@ -63,7 +71,11 @@ pub fn save_rgb_png(path: &Path, width: usize, height: usize, rgb: &[f32]) -> Re
 /// A size mismatch, encoding or I/O errors.
 pub fn save_gray_png(path: &Path, width: usize, height: usize, gray: &[f32]) -> Result<()> {
     if gray.len() != width * height {
-        return Err(RenderError::Shape { what: "grey image", expected: format!("{height}x{width} values"), got: vec![gray.len()] });
+        return Err(RenderError::Shape {
+            what: "grey image",
+            expected: format!("{height}x{width} values"),
+            got: vec![gray.len()],
+        });
     }
     let img: ImageBuffer<Luma<u8>, Vec<u8>> =
         ImageBuffer::from_vec(width as u32, height as u32, gray.iter().map(|&x| to_u8(x)).collect())
@@ -77,7 +89,11 @@ pub fn save_gray_png(path: &Path, width: usize, height: usize, gray: &[f32]) -> 
 /// A size mismatch, encoding or I/O errors.
 pub fn save_gray16_png(path: &Path, width: usize, height: usize, values: &[u16]) -> Result<()> {
     if values.len() != width * height {
-        return Err(RenderError::Shape { what: "16-bit image", expected: format!("{height}x{width} values"), got: vec![values.len()] });
+        return Err(RenderError::Shape {
+            what: "16-bit image",
+            expected: format!("{height}x{width} values"),
+            got: vec![values.len()],
+        });
     }
     let img: ImageBuffer<Luma<u16>, Vec<u16>> = ImageBuffer::from_vec(width as u32, height as u32, values.to_vec())
         .ok_or_else(|| RenderError::InvalidSetting("image buffer size".into()))?;

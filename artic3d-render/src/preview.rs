@@ -19,14 +19,25 @@ pub fn render_hard(verts: &[Vec3], faces: &Faces, cam: &Camera, w: usize, h: usi
     let flat: Vec<f32> = verts.iter().flat_map(|v| v.to_array()).collect();
     let world = Tensor::from_vec(flat, (1, verts.len(), 3), &Device::Cpu)?;
     let screen = Camera::project(std::slice::from_ref(cam), &world)?;
-    let frags = rasterize(&screen, faces, &RasterSettings::new(w, h).with_perspective_correct(cam.model == Projection::Perspective))?;
+    let frags = rasterize(
+        &screen,
+        faces,
+        &RasterSettings::new(w, h).with_perspective_correct(cam.model == Projection::Perspective),
+    )?;
     Ok(hard_render(&screen, &frags)?.swap_remove(0))
 }
 
 /// Paints the asset's base colour (texture × factor, perspective-correct texture
 /// coordinates) into `rgb` (`[H, W, 3]`) at every covered pixel of `frame`; with a `light`
 /// direction, flat two-sided Lambert shading (ambient 0.45 + diffuse 0.55), else unlit.
-pub fn shade_textured(asset: &Asset, verts: &[Vec3], cam: &Camera, frame: &HardFrame, light: Option<Vec3>, rgb: &mut [f32]) {
+pub fn shade_textured(
+    asset: &Asset,
+    verts: &[Vec3],
+    cam: &Camera,
+    frame: &HardFrame,
+    light: Option<Vec3>,
+    rgb: &mut [f32],
+) {
     let m = cam.world_to_camera();
     for (p, id) in frame.face_ids.iter().enumerate() {
         let Some(f) = *id else { continue };
@@ -53,4 +64,3 @@ pub fn shade_textured(asset: &Asset, verts: &[Vec3], cam: &Camera, frame: &HardF
         }
     }
 }
-

@@ -93,7 +93,10 @@ impl SynthConfig {
         if !(f0 > 0.0 && f0 <= f1 && f1 <= 1.5) {
             return bad(format!("fill range must be ordered within (0, 1.5], got {f0}..{f1}"));
         }
-        for (name, p) in [("occluder_probability", self.occluder_probability), ("truncation_probability", self.truncation_probability)] {
+        for (name, p) in [
+            ("occluder_probability", self.occluder_probability),
+            ("truncation_probability", self.truncation_probability),
+        ] {
             if !(0.0..=1.0).contains(&p) {
                 return bad(format!("{name} must be in [0, 1], got {p}"));
             }
@@ -117,20 +120,32 @@ pub struct SynthSummary {
 /// # Errors
 /// Invalid configuration, an unknown animation or joint name, or I/O errors. Files are
 /// written atomically; `gt.json` last, so a dataset with a `gt.json` is complete.
-pub fn synthesize(asset: &Asset, cfg: &SynthConfig, out: &Path, mut progress: impl FnMut(usize, usize)) -> Result<SynthSummary> {
+pub fn synthesize(
+    asset: &Asset,
+    cfg: &SynthConfig,
+    out: &Path,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<SynthSummary> {
     cfg.validate()?;
     let animations: Vec<Option<usize>> = if cfg.animations.is_empty() {
         if asset.animations.is_empty() { vec![None] } else { (0..asset.animations.len()).map(Some).collect() }
     } else {
         cfg.animations
             .iter()
-            .map(|n| asset.animation(n).map(Some).ok_or_else(|| RenderError::InvalidSetting(format!("the asset has no animation named {n:?}"))))
+            .map(|n| {
+                asset
+                    .animation(n)
+                    .map(Some)
+                    .ok_or_else(|| RenderError::InvalidSetting(format!("the asset has no animation named {n:?}")))
+            })
             .collect::<Result<_>>()?
     };
     let joint_names = if cfg.joints.is_empty() { asset.joint_names() } else { cfg.joints.clone() };
     let joint_nodes: Vec<usize> = joint_names
         .iter()
-        .map(|n| asset.node(n).ok_or_else(|| RenderError::InvalidSetting(format!("the asset has no joint named {n:?}"))))
+        .map(|n| {
+            asset.node(n).ok_or_else(|| RenderError::InvalidSetting(format!("the asset has no joint named {n:?}")))
+        })
         .collect::<Result<_>>()?;
     let faces = Faces::new(asset.faces.clone(), asset.positions.len())?;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
@@ -170,7 +185,8 @@ pub fn synthesize(asset: &Asset, cfg: &SynthConfig, out: &Path, mut progress: im
             Some(b) if rng.random_bool(cfg.occluder_probability) => Some(draw_occluder(&mut rng, b, w, h, &mut rgb)),
             _ => None,
         };
-        let under = |x: usize, y: usize| occluder.is_some_and(|o: [usize; 4]| x >= o[0] && x < o[2] && y >= o[1] && y < o[3]);
+        let under =
+            |x: usize, y: usize| occluder.is_some_and(|o: [usize; 4]| x >= o[0] && x < o[2] && y >= o[1] && y < o[3]);
         let mask: Vec<f32> = (0..w * h).map(|p| f32::from(u8::from(covered[p] && !under(p % w, p / w)))).collect();
         let visible_mask: Vec<bool> = mask.iter().map(|&m| m > 0.5).collect();
         coverage_sum += visible_mask.iter().filter(|&&m| m).count() as f64 / (w * h) as f64;
@@ -230,7 +246,8 @@ fn round3(x: f64) -> f64 {
 }
 
 fn centre_of(verts: &[Vec3]) -> DVec3 {
-    let (lo, hi) = verts.iter().fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(lo, hi), v| (lo.min(*v), hi.max(*v)));
+    let (lo, hi) =
+        verts.iter().fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(lo, hi), v| (lo.min(*v), hi.max(*v)));
     ((lo + hi) * 0.5).as_dvec3()
 }
 
@@ -241,7 +258,14 @@ fn fit_camera(verts: &[Vec3], azimuth: f64, elevation: f64, fill: f64, fov: f64,
     let radius = verts.iter().map(|v| (v.as_dvec3() - target).length()).fold(0.0, f64::max).max(1e-6);
     let mut distance = 3.0 * radius;
     let want = fill * w.min(h) as f64;
-    let mut cam = Camera::look_at_perspective(Camera::orbit_eye(target, azimuth, elevation, distance), target, DVec3::Y, fov, w, h);
+    let mut cam = Camera::look_at_perspective(
+        Camera::orbit_eye(target, azimuth, elevation, distance),
+        target,
+        DVec3::Y,
+        fov,
+        w,
+        h,
+    );
     for _ in 0..6 {
         let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
         for v in verts {
@@ -252,14 +276,22 @@ fn fit_camera(verts: &[Vec3], azimuth: f64, elevation: f64, fill: f64, fov: f64,
         let side = (hi[0] - lo[0]).max(hi[1] - lo[1]);
         // Projected size is close to inversely proportional to the distance to the centre.
         distance = (distance * side / want).max(radius * 1.05);
-        cam = Camera::look_at_perspective(Camera::orbit_eye(target, azimuth, elevation, distance), target, DVec3::Y, fov, w, h);
+        cam = Camera::look_at_perspective(
+            Camera::orbit_eye(target, azimuth, elevation, distance),
+            target,
+            DVec3::Y,
+            fov,
+            w,
+            h,
+        );
     }
     (cam, distance)
 }
 
 /// A plain, vertical-gradient or smooth-noise background.
 fn background(rng: &mut ChaCha8Rng, w: usize, h: usize) -> Vec<f32> {
-    let mut col = || -> [f32; 3] { [rng.random_range(0.0..1.0), rng.random_range(0.0..1.0), rng.random_range(0.0..1.0)] };
+    let mut col =
+        || -> [f32; 3] { [rng.random_range(0.0..1.0), rng.random_range(0.0..1.0), rng.random_range(0.0..1.0)] };
     let (c0, c1) = (col(), col());
     let kind = rng.random_range(0..3u8);
     let grid: Vec<f32> = (0..25).map(|_| rng.random_range(0.0..1.0)).collect();
@@ -276,7 +308,8 @@ fn background(rng: &mut ChaCha8Rng, w: usize, h: usize) -> Vec<f32> {
                     let (ix, iy) = ((gx as usize).min(3), (gy as usize).min(3));
                     let (fx, fy) = (gx - ix as f32, gy - iy as f32);
                     let g = |i: usize, j: usize| grid[j * 5 + i];
-                    (g(ix, iy) * (1.0 - fx) + g(ix + 1, iy) * fx) * (1.0 - fy) + (g(ix, iy + 1) * (1.0 - fx) + g(ix + 1, iy + 1) * fx) * fy
+                    (g(ix, iy) * (1.0 - fx) + g(ix + 1, iy) * fx) * (1.0 - fy)
+                        + (g(ix, iy + 1) * (1.0 - fx) + g(ix + 1, iy + 1) * fx) * fy
                 }
             };
             for ch in 0..3 {

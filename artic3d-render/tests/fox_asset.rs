@@ -46,7 +46,8 @@ fn skinning_reproduces_the_ground_truth_posed_vertices() {
     let set = dir.join("dev/clean");
     let gt = json(&set.join("gt.json"));
     let rest = json(&set.join("rest_mesh.json"));
-    let welded: Vec<usize> = rest["gltf_vertex_to_welded"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap() as usize).collect();
+    let welded: Vec<usize> =
+        rest["gltf_vertex_to_welded"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap() as usize).collect();
     let mut worst = 0.0f32;
     for img in gt["images"].as_array().unwrap().iter().take(10) {
         let anim = asset.animation(img["animation"].as_str().unwrap()).unwrap();

@@ -141,7 +141,17 @@ fn full_pipeline_finite_differences_with_rerasterization() {
     let var = Var::from_tensor(&tensor(&x, &[1, 12, 3])).unwrap();
     let frags = rasterize(var.as_tensor(), &faces, &settings).unwrap();
     let out = soft_silhouette(var.as_tensor(), &frags, sigma).unwrap();
-    let g: Vec<f64> = out.sum_all().unwrap().backward().unwrap().get(var.as_tensor()).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+    let g: Vec<f64> = out
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap()
+        .get(var.as_tensor())
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
     let full = |xp: &[f64]| {
         let t = tensor(xp, &[1, 12, 3]);
         let fr = rasterize(&t, &faces, &settings).unwrap();

@@ -23,7 +23,10 @@ fn brute_force(verts: &[f64], faces: &[[u32; 3]], w: usize, h: usize, k: usize, 
             let p = [col as f64 + 0.5, row as f64 + 0.5];
             let mut cands: Vec<(f64, u32)> = Vec::new();
             for (fi, f) in faces.iter().enumerate() {
-                let v: Vec<[f64; 3]> = f.iter().map(|&i| [verts[i as usize * 3], verts[i as usize * 3 + 1], verts[i as usize * 3 + 2]]).collect();
+                let v: Vec<[f64; 3]> = f
+                    .iter()
+                    .map(|&i| [verts[i as usize * 3], verts[i as usize * 3 + 1], verts[i as usize * 3 + 2]])
+                    .collect();
                 if v.iter().any(|c| c[2] < 1e-8) {
                     continue;
                 }
@@ -45,11 +48,12 @@ fn brute_force(verts: &[f64], faces: &[[u32; 3]], w: usize, h: usize, k: usize, 
                 for e in 0..3 {
                     let (a, b) = (v[e], v[(e + 1) % 3]);
                     let ab = [b[0] - a[0], b[1] - a[1]];
-                    let t = (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / (ab[0] * ab[0] + ab[1] * ab[1])).clamp(0.0, 1.0);
+                    let t = (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / (ab[0] * ab[0] + ab[1] * ab[1]))
+                        .clamp(0.0, 1.0);
                     let q = [a[0] + t * ab[0], a[1] + t * ab[1]];
                     d2 = d2.min((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2));
                 }
-                if !inside && !(blur > 0.0 && d2 < blur) {
+                if !(inside || (blur > 0.0 && d2 < blur)) {
                     continue;
                 }
                 let wts: Vec<f64> = bary.iter().map(|b| b.max(0.0)).collect();
@@ -75,12 +79,23 @@ fn ids_per_pixel(frags: &artic3d_render::Fragments, b: usize) -> Vec<Vec<u32>> {
 
 #[test]
 fn matches_brute_force_reference_on_random_meshes() {
-    for (seed, (w, h, k, blur, nf)) in [(17, 13, 1, 0.0, 30), (24, 24, 4, 0.01, 40), (40, 25, 8, 0.002, 60), (32, 32, 50, 0.03, 25), (19, 31, 3, 0.0, 80)]
-        .into_iter()
-        .enumerate()
+    for (seed, (w, h, k, blur, nf)) in [
+        (17, 13, 1, 0.0, 30),
+        (24, 24, 4, 0.01, 40),
+        (40, 25, 8, 0.002, 60),
+        (32, 32, 50, 0.03, 25),
+        (19, 31, 3, 0.0, 80),
+    ]
+    .into_iter()
+    .enumerate()
     {
         let (x, faces) = random_triangles(1000 + seed as u64, 2, nf, w as f64, h as f64, 8.0);
-        let frags = rasterize(&tensor(&x, &[2, nf * 3, 3]), &faces, &RasterSettings::new(w, h).with_faces_per_pixel(k).with_blur_radius(blur)).unwrap();
+        let frags = rasterize(
+            &tensor(&x, &[2, nf * 3, 3]),
+            &faces,
+            &RasterSettings::new(w, h).with_faces_per_pixel(k).with_blur_radius(blur),
+        )
+        .unwrap();
         for b in 0..2 {
             let reference = brute_force(&x[b * nf * 9..(b + 1) * nf * 9], faces.indices(), w, h, k, blur);
             assert_eq!(ids_per_pixel(&frags, b), reference, "case {seed}, mesh {b}");
@@ -94,7 +109,8 @@ fn f32_meshes_match_the_reference_too() {
     let x32: Vec<f32> = x.iter().map(|&v| v as f32).collect();
     let xr: Vec<f64> = x32.iter().map(|&v| f64::from(v)).collect();
     let t = Tensor::from_vec(x32, (1, 150, 3), &Device::Cpu).unwrap();
-    let frags = rasterize(&t, &faces, &RasterSettings::new(48, 48).with_faces_per_pixel(6).with_blur_radius(0.004)).unwrap();
+    let frags =
+        rasterize(&t, &faces, &RasterSettings::new(48, 48).with_faces_per_pixel(6).with_blur_radius(0.004)).unwrap();
     let reference = brute_force(&xr, faces.indices(), 48, 48, 6, 0.004);
     let ours = ids_per_pixel(&frags, 0);
     let differ = ours.iter().zip(&reference).filter(|(a, b)| a != b).count();
@@ -109,7 +125,9 @@ fn rect(x0: f64, y0: f64, x1: f64, y1: f64, z: f64) -> (Vec<f64>, Faces) {
 
 #[test]
 fn square_with_integer_edges_covers_exactly_its_pixel_centres() {
-    for (x0, y0, x1, y1) in [(2.0, 3.0, 9.0, 7.0), (0.0, 0.0, 16.0, 16.0), (5.0, 5.0, 6.0, 6.0), (-4.0, 10.0, 3.0, 20.0)] {
+    for (x0, y0, x1, y1) in
+        [(2.0, 3.0, 9.0, 7.0), (0.0, 0.0, 16.0, 16.0), (5.0, 5.0, 6.0, 6.0), (-4.0, 10.0, 3.0, 20.0)]
+    {
         let (v, faces) = rect(x0, y0, x1, y1, 1.0);
         let frags = rasterize(&tensor(&v, &[1, 4, 3]), &faces, &RasterSettings::new(16, 16)).unwrap();
         let expect = ((x1.min(16.0) - x0.max(0.0)) * (y1.min(16.0) - y0.max(0.0))) as usize;
@@ -131,14 +149,17 @@ fn sigma_to_zero_converges_to_the_hard_zbuffer() {
     let cover: Vec<f64> = frame.alpha().iter().map(|&a| f64::from(a)).collect();
     let colors = random_unit(6, 90 * 3);
     let ct = tensor(&colors, &[1, 90, 3]);
-    let hard_rgb = frame.interpolate(faces.indices(), &colors.iter().map(|&c| c as f32).collect::<Vec<_>>(), &[0.0, 0.0, 0.0]).unwrap();
+    let hard_rgb = frame
+        .interpolate(faces.indices(), &colors.iter().map(|&c| c as f32).collect::<Vec<_>>(), &[0.0, 0.0, 0.0])
+        .unwrap();
     let mut prev = f64::MAX;
     for sigma in [1e-3, 1e-5, 1e-7, 1e-9] {
         let settings = RasterSettings::for_sigma(32, 32, 8, sigma);
         let frags = rasterize(&t, &faces, &settings).unwrap();
         let sil: Vec<f64> = soft_silhouette(&t, &frags, sigma).unwrap().flatten_all().unwrap().to_vec1().unwrap();
         let err: f64 = sil.iter().zip(&cover).map(|(a, b)| (a - b).abs()).sum::<f64>() / cover.len() as f64;
-        let rgb: Vec<f64> = layered_rgb(&t, &ct, &frags, sigma, &[0.0; 3]).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+        let rgb: Vec<f64> =
+            layered_rgb(&t, &ct, &frags, sigma, &[0.0; 3]).unwrap().flatten_all().unwrap().to_vec1().unwrap();
         let rgb_err = (0..32 * 32)
             .flat_map(|p| (0..3).map(move |c| (p, c)))
             .map(|(p, c)| (rgb[p * 4 + c] - f64::from(hard_rgb[p * 3 + c])).abs())
@@ -189,7 +210,8 @@ fn mirrored_mesh_gives_the_mirrored_image_and_gradients() {
 fn cameras_are_translation_and_scale_equivariant() {
     let (sphere, tris) = artic3d_render::icosphere(2);
     let faces = Faces::new(tris, sphere.len()).unwrap();
-    let world: Vec<f64> = sphere.iter().flat_map(|v| [f64::from(v[0]) * 0.5, f64::from(v[1]) * 0.4, f64::from(v[2]) * 0.3]).collect();
+    let world: Vec<f64> =
+        sphere.iter().flat_map(|v| [f64::from(v[0]) * 0.5, f64::from(v[1]) * 0.4, f64::from(v[2]) * 0.3]).collect();
     let render = |pts: &[f64], cam: &Camera| {
         let screen = Camera::project(std::slice::from_ref(cam), &tensor(pts, &[1, sphere.len(), 3])).unwrap();
         let frags = rasterize(&screen, &faces, &RasterSettings::new(64, 64)).unwrap();
@@ -205,7 +227,10 @@ fn cameras_are_translation_and_scale_equivariant() {
         // Translating the world and the camera together changes nothing.
         let shift = DVec3::new(3.0, -2.0, 7.5);
         let moved: Vec<f64> = world.chunks(3).flat_map(|v| [v[0] + shift.x, v[1] + shift.y, v[2] + shift.z]).collect();
-        let cam_moved = Camera { world_to_camera: (cam.world_to_camera() * DMat4::from_translation(-shift)).transpose().to_cols_array_2d(), ..cam.clone() };
+        let cam_moved = Camera {
+            world_to_camera: (cam.world_to_camera() * DMat4::from_translation(-shift)).transpose().to_cols_array_2d(),
+            ..cam.clone()
+        };
         assert_eq!(render(&moved, &cam_moved), base, "{model:?} translation");
         // Scaling the world about the origin, with the camera distance (perspective) or the
         // focal length (orthographic) scaled to match, changes nothing.
@@ -236,11 +261,22 @@ fn batch_equals_separate_renders_and_is_deterministic() {
     let settings = RasterSettings::for_sigma(20, 20, 6, 4e-3);
     let all = tensor(&x, &[3, nv, 3]);
     let frags = rasterize(&all, &faces, &settings).unwrap();
-    let out: Vec<f64> = layered_rgb(&all, &tensor(&cols, &[3, nv, 3]), &frags, 4e-3, &[0.1, 0.2, 0.3]).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+    let out: Vec<f64> = layered_rgb(&all, &tensor(&cols, &[3, nv, 3]), &frags, 4e-3, &[0.1, 0.2, 0.3])
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
     for b in 0..3 {
         let one = tensor(&x[b * nv * 3..(b + 1) * nv * 3], &[1, nv, 3]);
         let f1 = rasterize(&one, &faces, &settings).unwrap();
-        let o1: Vec<f64> = layered_rgb(&one, &tensor(&cols[b * nv * 3..(b + 1) * nv * 3], &[1, nv, 3]), &f1, 4e-3, &[0.1, 0.2, 0.3]).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+        let o1: Vec<f64> =
+            layered_rgb(&one, &tensor(&cols[b * nv * 3..(b + 1) * nv * 3], &[1, nv, 3]), &f1, 4e-3, &[0.1, 0.2, 0.3])
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap();
         assert_eq!(&out[b * 400 * 4..(b + 1) * 400 * 4], &o1[..]);
     }
     let again = rasterize(&all, &faces, &settings).unwrap();
@@ -312,8 +348,14 @@ fn bad_input_gives_typed_errors() {
         Err(RenderError::NonFinite { what: "position", batch: 0, vertex: 1 })
     ));
     // Wrong shapes and dtypes.
-    assert!(matches!(rasterize(&tensor(&v, &[4, 3]), &faces, &RasterSettings::new(8, 8)), Err(RenderError::Shape { .. })));
-    assert!(matches!(rasterize(&tensor(&v[..9], &[1, 3, 3]), &faces, &RasterSettings::new(8, 8)), Err(RenderError::Shape { .. })));
+    assert!(matches!(
+        rasterize(&tensor(&v, &[4, 3]), &faces, &RasterSettings::new(8, 8)),
+        Err(RenderError::Shape { .. })
+    ));
+    assert!(matches!(
+        rasterize(&tensor(&v[..9], &[1, 3, 3]), &faces, &RasterSettings::new(8, 8)),
+        Err(RenderError::Shape { .. })
+    ));
     let ints = Tensor::zeros((1, 4, 3), DType::U32, &dev).unwrap();
     assert!(matches!(rasterize(&ints, &faces, &RasterSettings::new(8, 8)), Err(RenderError::DType { .. })));
     let frags = rasterize(&t, &faces, &RasterSettings::new(8, 8)).unwrap();
@@ -321,15 +363,25 @@ fn bad_input_gives_typed_errors() {
     assert!(matches!(soft_silhouette(&t, &frags, f64::INFINITY), Err(RenderError::InvalidSetting(_))));
     let cols = tensor(&[0.5; 12], &[1, 4, 3]);
     assert!(matches!(layered_rgb(&t, &cols, &frags, 1e-4, &[0.0; 2]), Err(RenderError::Shape { .. })));
-    assert!(matches!(layered_rgb(&t, &tensor(&[0.5; 8], &[1, 4, 2]), &frags, 1e-4, &[0.0; 3]), Err(RenderError::Shape { .. })));
+    assert!(matches!(
+        layered_rgb(&t, &tensor(&[0.5; 8], &[1, 4, 2]), &frags, 1e-4, &[0.0; 3]),
+        Err(RenderError::Shape { .. })
+    ));
     let mut nan_cols = vec![0.5; 12];
     nan_cols[7] = f64::NAN;
-    assert!(matches!(layered_rgb(&t, &tensor(&nan_cols, &[1, 4, 3]), &frags, 1e-4, &[0.0; 3]), Err(RenderError::NonFinite { what: "colour", vertex: 2, .. })));
+    assert!(matches!(
+        layered_rgb(&t, &tensor(&nan_cols, &[1, 4, 3]), &frags, 1e-4, &[0.0; 3]),
+        Err(RenderError::NonFinite { what: "colour", vertex: 2, .. })
+    ));
     // Bad cameras.
     let broken = Camera { fx: 0.0, ..Camera::artic3d_default(8, 8) };
     assert!(matches!(Camera::project(&[broken], &t), Err(RenderError::InvalidCamera(_))));
-    let two = [Camera::artic3d_default(8, 8), Camera::look_at_perspective(DVec3::Z * 5.0, DVec3::ZERO, DVec3::Y, 40.0, 8, 8)];
-    assert!(matches!(Camera::project(&two, &tensor(&[v.clone(), v.clone()].concat(), &[2, 4, 3])), Err(RenderError::InvalidCamera(_))));
+    let two =
+        [Camera::artic3d_default(8, 8), Camera::look_at_perspective(DVec3::Z * 5.0, DVec3::ZERO, DVec3::Y, 40.0, 8, 8)];
+    assert!(matches!(
+        Camera::project(&two, &tensor(&[v.clone(), v.clone()].concat(), &[2, 4, 3])),
+        Err(RenderError::InvalidCamera(_))
+    ));
     assert!(matches!(Camera::project(&[], &t), Err(RenderError::InvalidCamera(_))));
 }
 
@@ -359,7 +411,8 @@ fn degenerate_hidden_and_offscreen_geometry_is_documented_empty() {
     let (sphere, tris) = artic3d_render::icosphere(1);
     let faces = Faces::new(tris, sphere.len()).unwrap();
     let world: Vec<f64> = sphere.iter().flat_map(|v| v.map(|c| f64::from(c) * 0.5)).collect();
-    let away = Camera::look_at_perspective(DVec3::new(0.0, 0.0, 5.0), DVec3::new(0.0, 0.0, 10.0), DVec3::Y, 40.0, 16, 16);
+    let away =
+        Camera::look_at_perspective(DVec3::new(0.0, 0.0, 5.0), DVec3::new(0.0, 0.0, 10.0), DVec3::Y, 40.0, 16, 16);
     let screen = Camera::project(&[away], &tensor(&world, &[1, sphere.len(), 3])).unwrap();
     assert_eq!(rasterize(&screen, &faces, &RasterSettings::new(16, 16)).unwrap().num_fragments(), 0);
 }
@@ -367,7 +420,10 @@ fn degenerate_hidden_and_offscreen_geometry_is_documented_empty() {
 #[test]
 fn hard_render_outputs_labels_and_visibility() {
     // Two overlapping squares: the nearer (z = 1, part 1) hides part of the farther (part 0).
-    let v = vec![0.0, 0.0, 2.0, 6.0, 0.0, 2.0, 6.0, 6.0, 2.0, 0.0, 6.0, 2.0, 3.0, 3.0, 1.0, 8.0, 3.0, 1.0, 8.0, 8.0, 1.0, 3.0, 8.0, 1.0, 20.0, 20.0, 1.0];
+    let v = vec![
+        0.0, 0.0, 2.0, 6.0, 0.0, 2.0, 6.0, 6.0, 2.0, 0.0, 6.0, 2.0, 3.0, 3.0, 1.0, 8.0, 3.0, 1.0, 8.0, 8.0, 1.0, 3.0,
+        8.0, 1.0, 20.0, 20.0, 1.0,
+    ];
     let faces = Faces::new(vec![[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]], 9).unwrap();
     let t = tensor(&v, &[1, 9, 3]);
     let frags = rasterize(&t, &faces, &RasterSettings::new(8, 8)).unwrap();

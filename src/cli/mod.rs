@@ -43,5 +43,8 @@ pub(crate) fn parse_size(s: &str) -> Result<(usize, usize), String> {
 /// Parses `A,B` into two floats.
 pub(crate) fn parse_pair(s: &str) -> Result<[f64; 2], String> {
     let (a, b) = s.split_once(',').ok_or_else(|| format!("expected MIN,MAX, got {s:?}"))?;
-    Ok([a.trim().parse().map_err(|_| format!("bad number in {s:?}"))?, b.trim().parse().map_err(|_| format!("bad number in {s:?}"))?])
+    Ok([
+        a.trim().parse().map_err(|_| format!("bad number in {s:?}"))?,
+        b.trim().parse().map_err(|_| format!("bad number in {s:?}"))?,
+    ])
 }

@@ -81,7 +81,8 @@ pub fn run(a: RenderArgs) -> anyhow::Result<()> {
             let finite = frame.depth.iter().copied().filter(|d| d.is_finite());
             let (lo, hi) = finite.fold((f32::MAX, f32::MIN), |(lo, hi), d| (lo.min(d), hi.max(d)));
             let span = (hi - lo).max(1e-12);
-            let grey: Vec<f32> = frame.depth.iter().map(|&d| if d.is_finite() { 1.0 - 0.8 * (d - lo) / span } else { 0.0 }).collect();
+            let grey: Vec<f32> =
+                frame.depth.iter().map(|&d| if d.is_finite() { 1.0 - 0.8 * (d - lo) / span } else { 0.0 }).collect();
             save_gray_png(&a.out, w, h, &grey)?;
             if frame.coverage() > 0 {
                 println!("depth range {lo:.4} .. {hi:.4} (white = nearest)");

@@ -63,7 +63,10 @@ pub fn run(a: SynthArgs) -> anyhow::Result<()> {
         truncation_probability: a.truncation,
     };
     let bar = indicatif::ProgressBar::new(cfg.count as u64)
-        .with_style(indicatif::ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} [{elapsed}]").context("progress style")?)
+        .with_style(
+            indicatif::ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} [{elapsed}]")
+                .context("progress style")?,
+        )
         .with_message("rendering");
     let summary = synthesize(&asset, &cfg, &a.out, |done, _| bar.set_position(done as u64))?;
     bar.finish_and_clear();

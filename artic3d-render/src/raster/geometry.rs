@@ -37,12 +37,7 @@ pub(crate) struct FaceSetup<T> {
 /// Builds the setup of one face, or `None` if it is degenerate, behind the camera or entirely
 /// outside the image.
 #[inline]
-pub(crate) fn setup_face<T: Real>(
-    p: [[T; 3]; 3],
-    blur_px: T,
-    width: usize,
-    height: usize,
-) -> Option<FaceSetup<T>> {
+pub(crate) fn setup_face<T: Real>(p: [[T; 3]; 3], blur_px: T, width: usize, height: usize) -> Option<FaceSetup<T>> {
     let min_depth = T::of(MIN_DEPTH);
     if p[0][2] < min_depth || p[1][2] < min_depth || p[2][2] < min_depth {
         return None;
@@ -177,7 +172,13 @@ pub(crate) fn sample_with_bary<T: Real>(f: &FaceSetup<T>, b: [T; 3], px: T, py: 
     // Edge e runs from corner e to corner e + 1 and is opposite corner e + 2.
     let (edge, (d2, t, q)) = if inside {
         let dl = [b[0] * f.alt[0], b[1] * f.alt[1], b[2] * f.alt[2]];
-        let i = if dl[0] <= dl[1] && dl[0] <= dl[2] { 0 } else if dl[1] <= dl[2] { 1 } else { 2 };
+        let i = if dl[0] <= dl[1] && dl[0] <= dl[2] {
+            0
+        } else if dl[1] <= dl[2] {
+            1
+        } else {
+            2
+        };
         let e = (i + 1) % 3;
         (e, segment(f, e, px, py))
     } else {
@@ -185,13 +186,25 @@ pub(crate) fn sample_with_bary<T: Real>(f: &FaceSetup<T>, b: [T; 3], px: T, py: 
         let neg = [b[0] <= T::ZERO, b[1] <= T::ZERO, b[2] <= T::ZERO];
         match (neg[0] as u8) + (neg[1] as u8) + (neg[2] as u8) {
             1 => {
-                let i = if neg[0] { 0 } else if neg[1] { 1 } else { 2 };
+                let i = if neg[0] {
+                    0
+                } else if neg[1] {
+                    1
+                } else {
+                    2
+                };
                 let e = (i + 1) % 3;
                 (e, segment(f, e, px, py))
             }
             _ => {
                 // Corner k is the only one on the positive side: edges k and k + 2 meet there.
-                let k = if !neg[0] { 0 } else if !neg[1] { 1 } else { 2 };
+                let k = if !neg[0] {
+                    0
+                } else if !neg[1] {
+                    1
+                } else {
+                    2
+                };
                 let (e1, e2) = (k, (k + 2) % 3);
                 let s1 = segment(f, e1, px, py);
                 let s2 = segment(f, e2, px, py);
@@ -246,12 +259,7 @@ pub(crate) fn add_d2_grad<T: Real>(s: &Sample<T>, px: T, py: T, scale: T, out: &
 /// `g_bc` is ∂L/∂b̂ (clipped barycentrics); applies the clip Jacobian and the identity
 /// ∂bᵢ/∂vⱼ = −bⱼ∇ₚbᵢ.
 #[inline]
-pub(crate) fn add_bary_grad<T: Real>(
-    f: &FaceSetup<T>,
-    s: &Sample<T>,
-    g_bc: [T; 3],
-    out: &mut [[T; 2]; 3],
-) {
+pub(crate) fn add_bary_grad<T: Real>(f: &FaceSetup<T>, s: &Sample<T>, g_bc: [T; 3], out: &mut [[T; 2]; 3]) {
     let dot = g_bc[0] * s.bc[0] + g_bc[1] * s.bc[1] + g_bc[2] * s.bc[2];
     let mut hx = T::ZERO;
     let mut hy = T::ZERO;

@@ -181,7 +181,12 @@ pub fn rasterize(screen_verts: &Tensor, faces: &Faces, settings: &RasterSettings
     }
 }
 
-fn rasterize_t<T: Real>(screen_verts: &Tensor, faces: &Faces, settings: &RasterSettings, batch: usize) -> Result<Fragments> {
+fn rasterize_t<T: Real>(
+    screen_verts: &Tensor,
+    faces: &Faces,
+    settings: &RasterSettings,
+    batch: usize,
+) -> Result<Fragments> {
     let verts = to_vec::<T>(screen_verts, "screen vertices")?;
     check_finite(&verts, faces.num_vertices(), 3, "position")?;
     let s = *settings;

@@ -33,13 +33,7 @@ pub struct RasterSettings {
 
 impl Default for RasterSettings {
     fn default() -> Self {
-        Self {
-            width: 512,
-            height: 512,
-            faces_per_pixel: 1,
-            blur_radius: 0.0,
-            perspective_correct: false,
-        }
+        Self { width: 512, height: 512, faces_per_pixel: 1, blur_radius: 0.0, perspective_correct: false }
     }
 }
 

@@ -39,9 +39,7 @@ where
     let chunks = chunks_per_image(batch, height);
     let rows_per = height.div_ceil(chunks);
     let tasks: Vec<(usize, Range<usize>)> = (0..batch)
-        .flat_map(|b| {
-            (0..chunks).map(move |c| (b, (c * rows_per).min(height)..((c + 1) * rows_per).min(height)))
-        })
+        .flat_map(|b| (0..chunks).map(move |c| (b, (c * rows_per).min(height)..((c + 1) * rows_per).min(height))))
         .collect();
     let partial: Vec<Vec<T>> = tasks
         .into_par_iter()

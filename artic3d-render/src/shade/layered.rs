@@ -42,7 +42,11 @@ pub fn layered_rgb(
     if cd.len() != 3 || cd[0] != batch || cd[1] != frags.faces.num_vertices() || cd[2] == 0 || batch != frags.batch {
         return Err(RenderError::Shape {
             what: "colors",
-            expected: format!("[{}, {}, C] with C >= 1, matching the rasterized batch", frags.batch, frags.faces.num_vertices()),
+            expected: format!(
+                "[{}, {}, C] with C >= 1, matching the rasterized batch",
+                frags.batch,
+                frags.faces.num_vertices()
+            ),
             got: cd.to_vec(),
         });
     }
@@ -68,12 +72,7 @@ pub fn layered_rgb(
         DType::F64 => check_finite(&to_vec::<f64>(colors, "colors")?, cd[1], channels, "colour")?,
         _ => check_finite(&to_vec::<f32>(colors, "colors")?, cd[1], channels, "colour")?,
     }
-    let op = LayeredOp {
-        frags: frags.clone(),
-        sigma_px: sigma * frags.settings.ndc2_to_px2(),
-        channels,
-        background,
-    };
+    let op = LayeredOp { frags: frags.clone(), sigma_px: sigma * frags.settings.ndc2_to_px2(), channels, background };
     Ok(screen_verts.contiguous()?.apply_op2(&colors.contiguous()?, op)?)
 }
 

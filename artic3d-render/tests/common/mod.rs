@@ -50,7 +50,13 @@ pub fn weighted_sum(out: &Tensor, w: &Tensor) -> f64 {
 /// Compares an analytic gradient with central differences of `f` over every coordinate in
 /// `which` (indices into the flat input), returning the worst error relative to the largest
 /// gradient magnitude.
-pub fn fd_check(x: &[f64], analytic: &[f64], which: impl Iterator<Item = usize>, h: f64, f: impl Fn(&[f64]) -> f64) -> (f64, f64) {
+pub fn fd_check(
+    x: &[f64],
+    analytic: &[f64],
+    which: impl Iterator<Item = usize>,
+    h: f64,
+    f: impl Fn(&[f64]) -> f64,
+) -> (f64, f64) {
     let scale = analytic.iter().fold(0.0f64, |a, g| a.max(g.abs()));
     let mut worst = 0.0f64;
     let mut xp = x.to_vec();
