@@ -117,8 +117,8 @@ pub fn hard_render(screen_verts: &Tensor, frags: &Fragments) -> Result<Vec<HardF
     let s = frags.settings;
     let (h, w, k) = (s.height, s.width, s.faces_per_pixel);
     let mut frames = Vec::with_capacity(frags.batch);
-    for b in 0..frags.batch {
-        let setups = frags.setups::<f64>(&verts, b);
+    let all = frags.all_setups(&verts);
+    for (b, setups) in all.1.iter().enumerate() {
         let mut frame = HardFrame {
             width: w,
             height: h,

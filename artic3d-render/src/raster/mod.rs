@@ -25,12 +25,57 @@ use kernel::{EMPTY, PixelParams, rasterize_mesh, setup_faces};
 /// Only ids are stored (4 bytes per fragment); barycentrics, depths and distances are
 /// recomputed from the vertices when needed ([`Fragments::details`]) and by the shaders'
 /// backward passes. Face ids index the shared [`Faces`] list (not a packed batch index).
+/// It also keeps the rasterized vertices and their per-face setup records (about 120 bytes a
+/// face), which the shaders reuse when given the same vertices.
 #[derive(Clone, Debug)]
 pub struct Fragments {
     pub(crate) ids: Arc<Vec<u32>>,
     pub(crate) faces: Faces,
     pub(crate) settings: RasterSettings,
     pub(crate) batch: usize,
+    /// The face setups of the rasterized vertices, reused by the shaders when they are given
+    /// the same vertices (the usual case); recomputed for any other vertices.
+    cache: SetupCache,
+}
+
+/// Per-mesh face setups.
+pub(crate) type Setups<T> = Vec<Vec<Option<FaceSetup<T>>>>;
+
+/// The vertices a [`Fragments`] was rasterized from and their face setups.
+#[derive(Clone, Debug)]
+pub(crate) enum SetupCache {
+    F32(Arc<(Vec<f32>, Setups<f32>)>),
+    F64(Arc<(Vec<f64>, Setups<f64>)>),
+}
+
+/// Scalar types whose face setups a [`Fragments`] can cache.
+pub(crate) trait Cached: Real {
+    fn wrap(verts: Vec<Self>, setups: Setups<Self>) -> SetupCache;
+    fn get(cache: &SetupCache) -> Option<&Arc<(Vec<Self>, Setups<Self>)>>;
+}
+
+impl Cached for f32 {
+    fn wrap(verts: Vec<Self>, setups: Setups<Self>) -> SetupCache {
+        SetupCache::F32(Arc::new((verts, setups)))
+    }
+    fn get(cache: &SetupCache) -> Option<&Arc<(Vec<Self>, Setups<Self>)>> {
+        match cache {
+            SetupCache::F32(c) => Some(c),
+            SetupCache::F64(_) => None,
+        }
+    }
+}
+
+impl Cached for f64 {
+    fn wrap(verts: Vec<Self>, setups: Setups<Self>) -> SetupCache {
+        SetupCache::F64(Arc::new((verts, setups)))
+    }
+    fn get(cache: &SetupCache) -> Option<&Arc<(Vec<Self>, Setups<Self>)>> {
+        match cache {
+            SetupCache::F64(c) => Some(c),
+            SetupCache::F32(_) => None,
+        }
+    }
 }
 
 /// Per-fragment quantities recomputed from the vertices, as pytorch3d's `Fragments`.
@@ -97,7 +142,7 @@ impl Fragments {
         }
     }
 
-    fn details_t<T: Real>(&self, screen_verts: &Tensor) -> Result<FragmentDetails> {
+    fn details_t<T: Cached>(&self, screen_verts: &Tensor) -> Result<FragmentDetails> {
         check_vertex_shape(screen_verts, &self.faces, "screen vertices")?;
         let verts = to_vec::<T>(screen_verts, "screen vertices")?;
         let s = self.settings;
@@ -107,8 +152,8 @@ impl Fragments {
         let mut zbuf = vec![T::of(-1.0); n];
         let mut dists = vec![T::of(-1.0); n];
         let mut bary = vec![T::of(-1.0); n * 3];
-        for b in 0..self.batch {
-            let setups = self.setups::<T>(&verts, b);
+        let all = self.all_setups(&verts);
+        for (b, setups) in all.1.iter().enumerate() {
             for pix in 0..h * w {
                 let (row, col) = (pix / w, pix % w);
                 let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
@@ -131,6 +176,15 @@ impl Fragments {
             bary_coords: Tensor::from_vec(bary, (self.batch, h, w, k, 3), dev)?,
             dists: Tensor::from_vec(dists, shape, dev)?,
         })
+    }
+
+    /// Face setups of every mesh for a flattened `[B, V, 3]` buffer: the cached ones when
+    /// `verts` are the rasterized vertices, else computed afresh.
+    pub(crate) fn all_setups<T: Cached>(&self, verts: &[T]) -> Arc<(Vec<T>, Setups<T>)> {
+        if let Some(c) = T::get(&self.cache).filter(|c| c.0.as_slice() == verts) {
+            return Arc::clone(c);
+        }
+        Arc::new((Vec::new(), (0..self.batch).map(|b| self.setups(verts, b)).collect()))
     }
 
     /// Face setups of mesh `b` from a flattened `[B, V, 3]` buffer.
@@ -181,7 +235,7 @@ pub fn rasterize(screen_verts: &Tensor, faces: &Faces, settings: &RasterSettings
     }
 }
 
-fn rasterize_t<T: Real>(
+fn rasterize_t<T: Cached>(
     screen_verts: &Tensor,
     faces: &Faces,
     settings: &RasterSettings,
@@ -200,15 +254,11 @@ fn rasterize_t<T: Real>(
     let per_image = s.width * s.height * s.faces_per_pixel;
     let mut ids = vec![EMPTY; batch * per_image];
     let stride = faces.num_vertices() * 3;
-    ids.par_chunks_mut(per_image).enumerate().for_each(|(b, out)| {
-        let setups = setup_faces(
-            &verts[b * stride..(b + 1) * stride],
-            faces.indices(),
-            T::of(params.blur_px),
-            s.width,
-            s.height,
-        );
-        rasterize_mesh(&setups, params, out);
-    });
-    Ok(Fragments { ids: Arc::new(ids), faces: faces.clone(), settings: s, batch })
+    let setups: Setups<T> = (0..batch)
+        .map(|b| {
+            setup_faces(&verts[b * stride..(b + 1) * stride], faces.indices(), T::of(params.blur_px), s.width, s.height)
+        })
+        .collect();
+    ids.par_chunks_mut(per_image).zip(&setups).for_each(|(out, setups)| rasterize_mesh(setups, params, out));
+    Ok(Fragments { ids: Arc::new(ids), faces: faces.clone(), settings: s, batch, cache: T::wrap(verts, setups) })
 }

@@ -7,10 +7,10 @@ use candle_core::{CpuStorage, CustomOp2, DType, Layout, Shape, Tensor};
 use super::driver::{accumulate, for_each_band, storage_slice};
 use super::silhouette::check_sigma;
 use crate::error::{RenderError, Result};
-use crate::raster::Fragments;
 use crate::raster::geometry::{FaceSetup, Sample, add_bary_grad, add_d2_grad, sample};
 use crate::raster::input::{check_finite, check_vertex_shape, float_dtype, to_vec};
 use crate::raster::kernel::EMPTY;
+use crate::raster::{Cached, Fragments};
 use crate::real::Real;
 
 /// Differentiable layered blend of per-vertex attributes: `[B, H, W, C + 1]`, the C blended
@@ -73,7 +73,11 @@ pub fn layered_rgb(
         _ => check_finite(&to_vec::<f32>(colors, "colors")?, cd[1], channels, "colour")?,
     }
     let op = LayeredOp { frags: frags.clone(), sigma_px: sigma * frags.settings.ndc2_to_px2(), channels, background };
-    Ok(screen_verts.contiguous()?.apply_op2(&colors.contiguous()?, op)?)
+    // The kernels run on the CPU; `to_device` is differentiable, so other devices work too.
+    let device = screen_verts.device().clone();
+    let cpu = candle_core::Device::Cpu;
+    let out = screen_verts.to_device(&cpu)?.contiguous()?.apply_op2(&colors.to_device(&cpu)?.contiguous()?, op)?;
+    Ok(out.to_device(&device)?)
 }
 
 struct LayeredOp {
@@ -136,12 +140,13 @@ impl LayeredOp {
         trans
     }
 
-    fn forward<T: Real>(&self, verts: &[T], colors: &[T]) -> Vec<T> {
+    fn forward<T: Cached>(&self, verts: &[T], colors: &[T]) -> Vec<T> {
         let fr = &self.frags;
         let s = fr.settings;
         let (h, w, k, c) = (s.height, s.width, s.faces_per_pixel, self.channels);
         let nv = fr.faces.num_vertices();
-        let setups: Vec<_> = (0..fr.batch).map(|b| fr.setups::<T>(verts, b)).collect();
+        let all = fr.all_setups(verts);
+        let setups = &all.1;
         let mut out = vec![T::ZERO; fr.batch * h * w * (c + 1)];
         for_each_band(&mut out, h, w, c + 1, |b, y0, rows| {
             let mut layers = Vec::with_capacity(k);
@@ -168,14 +173,15 @@ impl LayeredOp {
     }
 
     /// Returns `[B, V, 3 + C]`-shaped gradients: positions (x, y, z = 0) then colours.
-    fn backward<T: Real>(&self, verts: &[T], colors: &[T], grad: &[T]) -> Vec<T> {
+    fn backward<T: Cached>(&self, verts: &[T], colors: &[T], grad: &[T]) -> Vec<T> {
         let fr = &self.frags;
         let s = fr.settings;
         let (h, w, k, c) = (s.height, s.width, s.faces_per_pixel, self.channels);
         let nv = fr.faces.num_vertices();
         let faces = fr.faces.indices();
         let inv_sigma = T::of(1.0 / self.sigma_px);
-        let setups: Vec<_> = (0..fr.batch).map(|b| fr.setups::<T>(verts, b)).collect();
+        let all = fr.all_setups(verts);
+        let setups = &all.1;
         accumulate(fr.batch, h, nv * (3 + c), |b, rows, acc| {
             let (acc_pos, acc_col) = acc.split_at_mut(nv * 3);
             let setups = &setups[b];

@@ -5,10 +5,10 @@ use candle_core::{CpuStorage, CustomOp1, DType, Layout, Shape, Tensor};
 
 use super::driver::{accumulate, for_each_band, storage_slice};
 use crate::error::{RenderError, Result};
-use crate::raster::Fragments;
 use crate::raster::geometry::{add_d2_grad, sample};
 use crate::raster::input::{check_vertex_shape, float_dtype};
 use crate::raster::kernel::EMPTY;
+use crate::raster::{Cached, Fragments};
 use crate::real::Real;
 
 /// Differentiable soft silhouette of rasterized meshes: `[B, H, W]`, in [0, 1].
@@ -33,7 +33,10 @@ pub fn soft_silhouette(screen_verts: &Tensor, frags: &Fragments, sigma: f64) -> 
         });
     }
     let op = SilhouetteOp { frags: frags.clone(), sigma_px: sigma * frags.settings.ndc2_to_px2() };
-    Ok(screen_verts.contiguous()?.apply_op1(op)?)
+    // The kernels run on the CPU; `to_device` is differentiable, so other devices work too.
+    let device = screen_verts.device().clone();
+    let out = screen_verts.to_device(&candle_core::Device::Cpu)?.contiguous()?.apply_op1(op)?;
+    Ok(out.to_device(&device)?)
 }
 
 pub(crate) fn check_sigma(sigma: f64) -> Result<()> {
@@ -56,12 +59,13 @@ fn one_minus_p<T: Real>(x: T) -> T {
 }
 
 impl SilhouetteOp {
-    fn forward<T: Real>(&self, verts: &[T]) -> Vec<T> {
+    fn forward<T: Cached>(&self, verts: &[T]) -> Vec<T> {
         let fr = &self.frags;
         let s = fr.settings;
         let (h, w, k) = (s.height, s.width, s.faces_per_pixel);
         let inv_sigma = T::of(1.0 / self.sigma_px);
-        let setups: Vec<_> = (0..fr.batch).map(|b| fr.setups::<T>(verts, b)).collect();
+        let all = fr.all_setups(verts);
+        let setups = &all.1;
         let mut out = vec![T::ZERO; fr.batch * h * w];
         for_each_band(&mut out, h, w, 1, |b, y0, rows| {
             let setups = &setups[b];
@@ -85,14 +89,15 @@ impl SilhouetteOp {
         out
     }
 
-    fn backward<T: Real>(&self, verts: &[T], grad: &[T]) -> Vec<T> {
+    fn backward<T: Cached>(&self, verts: &[T], grad: &[T]) -> Vec<T> {
         let fr = &self.frags;
         let s = fr.settings;
         let (h, w, k) = (s.height, s.width, s.faces_per_pixel);
         let nv = fr.faces.num_vertices();
         let inv_sigma = T::of(1.0 / self.sigma_px);
         let faces = fr.faces.indices();
-        let setups: Vec<_> = (0..fr.batch).map(|b| fr.setups::<T>(verts, b)).collect();
+        let all = fr.all_setups(verts);
+        let setups = &all.1;
         accumulate(fr.batch, h, nv * 3, |b, rows, acc| {
             let setups = &setups[b];
             let mut layer = Vec::with_capacity(k);
