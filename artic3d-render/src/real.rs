@@ -49,6 +49,9 @@ pub trait Real:
     fn finite(self) -> bool;
     /// Largest integer not greater than the value.
     fn floor(self) -> Self;
+    /// An integer key with the same order as the value, for non-negative values that are not
+    /// NaN (+0.0 and positive numbers, +∞ included). Used to sort fragments by depth.
+    fn order_key(self) -> u64;
 }
 
 macro_rules! impl_real {
@@ -79,6 +82,11 @@ macro_rules! impl_real {
             #[inline]
             fn floor(self) -> Self {
                 <$t>::floor(self)
+            }
+            #[inline]
+            fn order_key(self) -> u64 {
+                // IEEE-754 bit patterns of non-negative floats are ordered like the floats.
+                u64::from(self.to_bits())
             }
         }
     };

@@ -32,6 +32,17 @@ pub(crate) struct FaceSetup<T> {
     pub owns: [bool; 3],
     /// Inclusive pixel bounds `[x0, x1, y0, y1]` of the bbox grown by the blur radius.
     pub bbox: [i32; 4],
+    /// Smallest corner depth (a lower bound of the interpolated depth).
+    pub zmin: T,
+    /// Row spans: where edge line i bounds x, the candidate columns of row `py` satisfy
+    /// `x ≥ span_m[i]·py + span_q[i]` (`span_lower[i]`) or `x ≤ …`; lines with no x term get
+    /// `span_m = 0` and a constant bound (±∞ when always or never satisfied).
+    pub span_m: [T; 3],
+    pub span_q: [T; 3],
+    pub span_lower: [bool; 3],
+    /// Edge line i has no x dependence (a horizontal edge): the row test is
+    /// `span_m[i]·py + span_q[i] ≥ 0`.
+    pub flat_edge: [bool; 3],
 }
 
 /// Builds the setup of one face, or `None` if it is degenerate, behind the camera or entirely
@@ -81,6 +92,25 @@ pub(crate) fn setup_face<T: Real>(p: [[T; 3]; 3], blur_px: T, width: usize, heig
     if x0 > x1 || y0 > y1 {
         return None;
     }
+    // Signed distance to edge line i at (x, y) is alt_i·(gx_i·x + gy_i·y + g0_i); a candidate
+    // needs it ≥ −r, i.e. gx_i·x ≥ −(gy_i·y + g0_i + r/alt_i).
+    let mut span_m = [T::ZERO; 3];
+    let mut span_q = [T::ZERO; 3];
+    let mut span_lower = [true; 3];
+    for i in 0..3 {
+        let c0 = g0[i] + r / alt[i];
+        if gx[i].f64().abs() > 1e-12 {
+            span_m[i] = -gy[i] / gx[i];
+            span_q[i] = -c0 / gx[i];
+            span_lower[i] = gx[i] > T::ZERO;
+        } else {
+            // No x dependence: the row passes iff gy·y + c0 ≥ 0; encode as x ≥ ∓∞ through
+            // the slope term (handled in the kernel by `span_m = gy`, `span_q = c0`).
+            span_m[i] = gy[i];
+            span_q[i] = c0;
+            span_lower[i] = false;
+        }
+    }
     Some(FaceSetup {
         v,
         z: [p[0][2], p[1][2], p[2][2]],
@@ -91,6 +121,11 @@ pub(crate) fn setup_face<T: Real>(p: [[T; 3]; 3], blur_px: T, width: usize, heig
         inv_len2,
         owns: [0, 1, 2].map(|i| gx[i] > T::ZERO || (gx[i] == T::ZERO && gy[i] > T::ZERO)),
         bbox: [x0 as i32, x1 as i32, y0 as i32, y1 as i32],
+        zmin: p[0][2].min_r(p[1][2]).min_r(p[2][2]),
+        span_m,
+        span_q,
+        span_lower,
+        flat_edge: [0, 1, 2].map(|i| gx[i].f64().abs() <= 1e-12),
     })
 }
 

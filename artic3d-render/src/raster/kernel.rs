@@ -4,11 +4,13 @@
 
 use rayon::prelude::*;
 
-use super::geometry::{FaceSetup, barycentric, depth, floor_index, is_inside, sample_with_bary, setup_face};
+use super::geometry::{FaceSetup, barycentric, floor_index, setup_face};
 use crate::real::Real;
 
 /// Marks an unused fragment slot.
 pub(crate) const EMPTY: u32 = u32::MAX;
+/// Key of a pixel the face does not reach (larger than any depth key).
+const NO_CANDIDATE: u64 = u64::MAX;
 /// Rows per band: the unit of binning and of parallel work.
 pub(crate) const BAND_ROWS: usize = 8;
 
@@ -78,15 +80,25 @@ pub(crate) fn rasterize_mesh<T: Real>(setups: &[Option<FaceSetup<T>>], p: PixelP
     let bins = bin_faces(setups, p.height);
     let band_len = BAND_ROWS * p.width * p.k;
     out.par_chunks_mut(band_len).enumerate().for_each_init(Scratch::default, |scratch, (band, ids)| {
-        let list = &bins.faces[bins.offsets[band]..bins.offsets[band + 1]];
-        rasterize_band(setups, list, band * BAND_ROWS, p, ids, scratch);
+        // Nearest faces first: their fragments fill the K-lists early, and farther faces are
+        // then rejected per row before any per-pixel work.
+        let mut order = std::mem::take(&mut scratch.order);
+        order.clear();
+        order.extend(
+            bins.faces[bins.offsets[band]..bins.offsets[band + 1]]
+                .iter()
+                .filter_map(|&id| setups[id as usize].as_ref().map(|f| ((f.zmin + T::ZERO).order_key(), id))),
+        );
+        order.sort_unstable();
+        rasterize_band(setups, &order, band * BAND_ROWS, p, ids, scratch);
+        scratch.order = order;
     });
 }
 
 #[inline(never)]
 fn rasterize_band<T: Real>(
     setups: &[Option<FaceSetup<T>>],
-    list: &[u32],
+    list: &[(u64, u32)],
     y_start: usize,
     p: PixelParams,
     ids: &mut [u32],
@@ -97,47 +109,38 @@ fn rasterize_band<T: Real>(
     // Unsorted candidate lists per pixel (appended while not full; once full, the farthest
     // entry is replaced), sorted once at the end: far cheaper than sorted insertion when
     // faces arrive in arbitrary depth order. Stale list entries are never read (`counts`).
-    scratch.lists.resize(ids.len(), (T::ZERO, EMPTY));
+    scratch.lists.resize(ids.len(), (0, EMPTY));
     scratch.counts.clear();
     scratch.counts.resize(rows * p.width, 0);
-    scratch.worst.resize(rows * p.width, 0);
-    let Scratch { lists, counts, worst } = scratch;
+    scratch.limits.clear();
+    // (NO_CANDIDATE, 0) orders before every non-candidate (NO_CANDIDATE, id) and after every
+    // real candidate.
+    scratch.limits.resize(rows * p.width, (NO_CANDIDATE, 0));
+    scratch.row_z.resize(p.width, 0);
+    let Scratch { lists, counts, limits, row_z, .. } = scratch;
     let blur = T::of(p.blur_px);
-    let radius = T::of(p.blur_px.sqrt());
-    let soft = p.blur_px > 0.0;
     let y_end = y_start + rows - 1;
-    for &id in list {
+    for &(zmin_key, id) in list {
         let Some(f) = setups[id as usize].as_ref() else { continue };
         let ya = (f.bbox[2] as usize).max(y_start);
         let yb = (f.bbox[3] as usize).min(y_end);
         for y in ya..=yb {
             let py = T::of(y as f64 + 0.5);
-            let Some((xa, xb)) = row_span(f, py, radius, p.width) else { continue };
+            let Some((xa, xb)) = row_span(f, py, p.width) else { continue };
             let row = (y - y_start) * p.width;
-            let mut px = T::of(xa as f64 + 0.5);
-            let mut b = barycentric(f, px, py);
-            for x in xa..=xb {
-                if x > xa {
-                    px += T::ONE;
-                    b = [b[0] + f.gx[0], b[1] + f.gx[1], b[2] + f.gx[2]];
+            let n = xb - xa + 1;
+            // Skip rows where every pixel's list is full of nearer fragments.
+            if limits[row + xa..=row + xb].iter().all(|l| l.0 < zmin_key) {
+                continue;
+            }
+            row_depths(f, T::of(xa as f64 + 0.5), py, blur, p.perspective, &mut row_z[..n]);
+            for (j, &key) in row_z[..n].iter().enumerate() {
+                let pix = row + xa + j;
+                // Non-candidates carry NO_CANDIDATE; a full list whose farthest entry orders
+                // before the candidate (depth, then face id) cannot take it.
+                if (key, id) < limits[pix] {
+                    push(&mut lists[pix * k..(pix + 1) * k], &mut counts[pix], &mut limits[pix], key, id);
                 }
-                let z = if is_inside(f, b) {
-                    depth(f, b, p.perspective)
-                } else {
-                    if !soft {
-                        continue;
-                    }
-                    let s = sample_with_bary(f, b, px, py);
-                    if !(s.d2 < blur) {
-                        continue;
-                    }
-                    depth(f, s.bc, p.perspective)
-                };
-                if !(z >= T::ZERO) {
-                    continue;
-                }
-                let pix = row + x;
-                push(&mut lists[pix * k..(pix + 1) * k], &mut counts[pix], &mut worst[pix], z, id);
             }
         }
     }
@@ -146,7 +149,7 @@ fn rasterize_band<T: Real>(
             continue; // `ids` arrives filled with EMPTY.
         }
         let list = &mut lists[pix * k..pix * k + n as usize];
-        list.sort_unstable_by(|a, b| a.0.partial_cmp(&b.0).unwrap_or(std::cmp::Ordering::Equal).then(a.1.cmp(&b.1)));
+        list.sort_unstable();
         let out = &mut ids[pix * k..(pix + 1) * k];
         for (o, e) in out.iter_mut().zip(list.iter()) {
             *o = e.1;
@@ -154,16 +157,69 @@ fn rasterize_band<T: Real>(
     }
 }
 
+/// Depth keys ([`Real::order_key`]) of face `f` at consecutive pixel centres `(x0 + j, py)`,
+/// or [`NO_CANDIDATE`] where the face is not a candidate (outside and at squared distance ≥ `blur`, or behind the camera).
+///
+/// Branch-free on purpose: inside/outside and the nearest edge vary from pixel to pixel, and
+/// mispredicted branches cost more than evaluating all three edge distances.
+#[inline]
+fn row_depths<T: Real>(f: &FaceSetup<T>, x0: T, py: T, blur: T, perspective: bool, out: &mut [u64]) {
+    let b0 = barycentric(f, x0, py);
+    let inf = T::of(f64::INFINITY);
+    let inv_z = [T::ONE / f.z[0], T::ONE / f.z[1], T::ONE / f.z[2]];
+    for (j, o) in out.iter_mut().enumerate() {
+        let dx = T::of(j as f64);
+        let px = x0 + dx;
+        let b = [b0[0] + f.gx[0] * dx, b0[1] + f.gx[1] * dx, b0[2] + f.gx[2] * dx];
+        let inside = (b[0] > T::ZERO || (b[0] == T::ZERO && f.owns[0]))
+            & (b[1] > T::ZERO || (b[1] == T::ZERO && f.owns[1]))
+            & (b[2] > T::ZERO || (b[2] == T::ZERO && f.owns[2]));
+        let mut d2 = inf;
+        for e in 0..3 {
+            let a = f.v[e];
+            let c = f.v[(e + 1) % 3];
+            let (abx, aby) = (c[0] - a[0], c[1] - a[1]);
+            let t = (((px - a[0]) * abx + (py - a[1]) * aby) * f.inv_len2[e]).max_r(T::ZERO).min_r(T::ONE);
+            let (qx, qy) = (px - (a[0] + t * abx), py - (a[1] + t * aby));
+            d2 = d2.min_r(qx * qx + qy * qy);
+        }
+        let w = [b[0].max_r(T::ZERO), b[1].max_r(T::ZERO), b[2].max_r(T::ZERO)];
+        let s = (w[0] + w[1] + w[2]).max_r(T::of(1e-5));
+        let z = if perspective {
+            s / (w[0] * inv_z[0] + w[1] * inv_z[1] + w[2] * inv_z[2])
+        } else {
+            (w[0] * f.z[0] + w[1] * f.z[1] + w[2] * f.z[2]) / s
+        };
+        let candidate = (inside | (d2 < blur)) & (z >= T::ZERO);
+        // `+ 0` turns a −0.0 into +0.0, whose key orders correctly.
+        *o = if candidate { (z + T::ZERO).order_key() } else { NO_CANDIDATE };
+    }
+}
+
 /// Per-thread buffers reused across bands.
 pub(crate) struct Scratch<T> {
-    lists: Vec<(T, u32)>,
+    /// Per pixel: (depth key, face id) entries; a max-heap once full.
+    lists: Vec<(u64, u32)>,
     counts: Vec<u8>,
-    worst: Vec<u8>,
+    /// The farthest entry of a full list (NO_CANDIDATE while not full).
+    limits: Vec<(u64, u32)>,
+    /// The band's faces ordered by nearest corner depth.
+    order: Vec<(u64, u32)>,
+    /// Candidate depth keys along one row of one face.
+    row_z: Vec<u64>,
+    _real: std::marker::PhantomData<T>,
 }
 
 impl<T> Default for Scratch<T> {
     fn default() -> Self {
-        Self { lists: Vec::new(), counts: Vec::new(), worst: Vec::new() }
+        Self {
+            lists: Vec::new(),
+            counts: Vec::new(),
+            limits: Vec::new(),
+            order: Vec::new(),
+            row_z: Vec::new(),
+            _real: std::marker::PhantomData,
+        }
     }
 }
 
@@ -172,58 +228,64 @@ impl<T> Default for Scratch<T> {
 /// triangle's side" with the bbox, widened by one pixel against rounding (the exact test
 /// follows).
 #[inline]
-fn row_span<T: Real>(f: &FaceSetup<T>, py: T, radius: T, width: usize) -> Option<(usize, usize)> {
+fn row_span<T: Real>(f: &FaceSetup<T>, py: T, width: usize) -> Option<(usize, usize)> {
     let mut lo = f.bbox[0];
     let mut hi = f.bbox[1].min(width as i32 - 1);
-    let eps = T::of(1e-12);
     for i in 0..3 {
-        // Signed distance to edge line i at (x, py) is a·x + c; keep a·x + c + radius >= 0.
-        let a = f.gx[i] * f.alt[i];
-        let c = (f.gy[i] * py + f.g0[i]) * f.alt[i] + radius;
-        if a > eps {
-            // x >= -c/a, pixel centre j + 0.5.
-            lo = lo.max(floor_index(-c / a - T::of(0.5)) as i32);
-        } else if a < -eps {
-            hi = hi.min(floor_index(-c / a - T::of(0.5)) as i32 + 1);
-        } else if c < T::ZERO {
-            return None;
+        let x = f.span_m[i] * py + f.span_q[i];
+        if f.flat_edge[i] {
+            if x < T::ZERO {
+                return None;
+            }
+        } else if f.span_lower[i] {
+            // Column j (centre j + 0.5) passes when j + 0.5 ≥ x; one column of slack.
+            lo = lo.max(floor_index(x - T::of(0.5)) as i32);
+        } else {
+            hi = hi.min(floor_index(x - T::of(0.5)) as i32 + 1);
         }
     }
     let lo = lo.max(0);
     (lo <= hi).then_some((lo as usize, hi as usize))
 }
 
-/// Adds candidate `(z, id)` to an unsorted list of capacity `list.len()`; once the list is
-/// full, `worst` indexes its farthest entry (largest `(z, id)`), which a nearer candidate
-/// replaces.
+/// Adds candidate `(key, id)` to a list of capacity `list.len()`. While not full, entries
+/// are appended; when the list fills it becomes a max-heap on (key, id), so the farthest
+/// entry is at the root and a nearer candidate replaces it in O(log K). `limit` mirrors the
+/// root once full. The caller has checked `(key, id) < limit`.
 #[inline]
-fn push<T: Real>(list: &mut [(T, u32)], count: &mut u8, worst: &mut u8, z: T, id: u32) {
+fn push(list: &mut [(u64, u32)], count: &mut u8, limit: &mut (u64, u32), key: u64, id: u32) {
     let n = *count as usize;
     let k = list.len();
     if n < k {
-        list[n] = (z, id);
+        list[n] = (key, id);
         *count += 1;
         if n + 1 == k {
-            *worst = farthest(list);
+            for i in (0..k / 2).rev() {
+                sift_down(list, i);
+            }
+            *limit = list[0];
         }
         return;
     }
-    let (wz, wi) = list[*worst as usize];
-    if z < wz || (z == wz && id < wi) {
-        list[*worst as usize] = (z, id);
-        *worst = farthest(list);
-    }
+    list[0] = (key, id);
+    sift_down(list, 0);
+    *limit = list[0];
 }
 
 #[inline]
-fn farthest<T: Real>(list: &[(T, u32)]) -> u8 {
-    let mut w = 0;
-    for i in 1..list.len() {
-        let (wz, wi) = list[w];
-        let (cz, ci) = list[i];
-        if cz > wz || (cz == wz && ci > wi) {
-            w = i;
+fn sift_down(heap: &mut [(u64, u32)], mut i: usize) {
+    let n = heap.len();
+    loop {
+        let l = 2 * i + 1;
+        if l >= n {
+            return;
         }
+        let r = l + 1;
+        let c = if r < n && heap[r] > heap[l] { r } else { l };
+        if heap[c] <= heap[i] {
+            return;
+        }
+        heap.swap(i, c);
+        i = c;
     }
-    w as u8
 }
