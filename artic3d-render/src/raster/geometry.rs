@@ -204,8 +204,22 @@ pub(crate) fn sample_with_bary<T: Real>(f: &FaceSetup<T>, b: [T; 3], px: T, py: 
     let s = (w[0] + w[1] + w[2]).max_r(T::of(1e-5));
     let inv_s = T::ONE / s;
     let bc = [w[0] * inv_s, w[1] * inv_s, w[2] * inv_s];
+    let (edge, (d2, t, q)) = nearest_edge(f, b, inside, px, py);
+    Sample { b, bc, inv_s, inside, d2, edge, t, q }
+}
+
+/// The nearest edge of face `f` to a pixel centre with barycentrics `b`: its index and
+/// [`segment`]'s (squared distance, parameter, nearest point).
+#[inline]
+pub(crate) fn nearest_edge<T: Real>(
+    f: &FaceSetup<T>,
+    b: [T; 3],
+    inside: bool,
+    px: T,
+    py: T,
+) -> (usize, (T, T, [T; 2])) {
     // Edge e runs from corner e to corner e + 1 and is opposite corner e + 2.
-    let (edge, (d2, t, q)) = if inside {
+    if inside {
         let dl = [b[0] * f.alt[0], b[1] * f.alt[1], b[2] * f.alt[2]];
         let i = if dl[0] <= dl[1] && dl[0] <= dl[2] {
             0
@@ -246,8 +260,16 @@ pub(crate) fn sample_with_bary<T: Real>(f: &FaceSetup<T>, b: [T; 3], px: T, py: 
                 if s1.0 <= s2.0 { (e1, s1) } else { (e2, s2) }
             }
         }
-    };
-    Sample { b, bc, inv_s, inside, d2, edge, t, q }
+    }
+}
+
+/// Whether a pixel centre is inside face `f` and its squared distance to the boundary: what
+/// the silhouette needs, without the clipped barycentrics.
+#[inline]
+pub(crate) fn inside_and_d2<T: Real>(f: &FaceSetup<T>, px: T, py: T) -> (bool, T) {
+    let b = barycentric(f, px, py);
+    let inside = is_inside(f, b);
+    (inside, nearest_edge(f, b, inside, px, py).1.0)
 }
 
 /// Squared distance from `(px, py)` to edge `e`, the clamped parameter and the nearest point.

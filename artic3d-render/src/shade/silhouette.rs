@@ -5,7 +5,7 @@ use candle_core::{CpuStorage, CustomOp1, DType, Layout, Shape, Tensor};
 
 use super::driver::{accumulate, for_each_band, storage_slice};
 use crate::error::{RenderError, Result};
-use crate::raster::geometry::{add_d2_grad, sample};
+use crate::raster::geometry::{add_d2_grad, inside_and_d2, sample};
 use crate::raster::input::{check_vertex_shape, float_dtype};
 use crate::raster::kernel::EMPTY;
 use crate::raster::{Cached, Fragments};
@@ -79,8 +79,8 @@ impl SilhouetteOp {
                         break;
                     }
                     let Some(f) = setups[id as usize].as_ref() else { continue };
-                    let smp = sample(f, px, py);
-                    let dist = if smp.inside { -smp.d2 } else { smp.d2 };
+                    let (inside, d2) = inside_and_d2(f, px, py);
+                    let dist = if inside { -d2 } else { d2 };
                     prod *= one_minus_p(dist * inv_sigma);
                 }
                 *o = T::ONE - prod;
