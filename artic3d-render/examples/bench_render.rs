@@ -4,6 +4,9 @@
 //!
 //! `cargo run --release -p artic3d-render --example bench_render [-- --json] [--iters N]`
 //!
+//! A last row renders one icosphere (2,562 vertices, 5,120 faces) at 512², K = 50,
+//! σ = 1e-4: the workload of the pytorch3d CPU anchor (107 s forward + backward).
+//!
 //! Each row times (median over the iterations, after warm-up) the forward pass
 //! (rasterize + shader) and forward + backward (`out.backward()`, an
 //! upstream gradient of ones, so Candle's loss arithmetic is not timed), and the peak heap growth during one forward + backward (a counting global
@@ -71,13 +74,23 @@ struct Scene {
     faces: Faces,
 }
 
+/// `parts` = 0: one icosphere of radius 0.8 (the workload of the pytorch3d anchor in
+/// `performance-anchors.md`); otherwise the 16-part quadruped.
 fn scene(level: u32, size: usize) -> Scene {
+    scene_of(level, size, &PARTS)
+}
+
+fn anchor_scene(size: usize) -> Scene {
+    scene_of(4, size, &[([0.0, 0.0, 0.0], [0.8, 0.8, 0.8])])
+}
+
+fn scene_of(level: u32, size: usize, parts: &[([f64; 3], [f64; 3])]) -> Scene {
     let (sphere, tris) = icosphere(level);
     let nv = sphere.len();
     let mut verts = Vec::new();
     let mut faces = Vec::new();
     let mut colors = Vec::new();
-    for (p, (c, r)) in PARTS.iter().enumerate() {
+    for (p, (c, r)) in parts.iter().enumerate() {
         for v in &sphere {
             verts.extend((0..3).map(|i| (c[i] + r[i] * f64::from(v[i])) as f32));
             colors.extend([p as f32 / 16.0, 0.5 + 0.5 * v[1], 1.0 - p as f32 / 16.0]);
@@ -151,14 +164,21 @@ fn main() {
             Some((p.first()?.parse().ok()?, p.get(1)?.parse().ok()?, p.get(2)?.parse().ok()?))
         });
     let mut rows = Vec::new();
-    for level in [3u32, 4] {
-        let s = scene(level, size);
+    for level in [3u32, 4, 0] {
+        // Level 0 here stands for the single-sphere anchor workload (K = 50, σ = 1e-4 only).
+        let s = if level == 0 { anchor_scene(size) } else { scene(level, size) };
         for shader in [Shader::Silhouette, Shader::Layered] {
+            if level == 0 && shader == Shader::Layered {
+                continue;
+            }
             let ch = if shader == Shader::Silhouette { 1 } else { 4 };
             let dims: &[usize] = if ch == 1 { &[1, size, size] } else { &[1, size, size, ch] };
             let weights = Tensor::rand(0f32, 1f32, dims, &Device::Cpu).unwrap().to_dtype(DType::F32).unwrap();
             for k in [8usize, 50] {
                 for sigma in [1e-4, 1e-5] {
+                    if level == 0 && (k != 50 || sigma != 1e-4) {
+                        continue;
+                    }
                     if only.is_some_and(|(f, kk, sg)| f != s.faces.len() || kk != k || sg != sigma) {
                         continue;
                     }

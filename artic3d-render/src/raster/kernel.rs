@@ -116,7 +116,7 @@ fn rasterize_band<T: Real>(
     // (NO_CANDIDATE, 0) orders before every non-candidate (NO_CANDIDATE, id) and after every
     // real candidate.
     scratch.limits.resize(rows * p.width, (NO_CANDIDATE, 0));
-    scratch.row_z.resize(p.width, 0);
+    scratch.row_z.resize(p.width + LANES, T::ZERO);
     let Scratch { lists, counts, limits, row_z, .. } = scratch;
     let blur = T::of(p.blur_px);
     let y_end = y_start + rows - 1;
@@ -133,9 +133,12 @@ fn rasterize_band<T: Real>(
             if limits[row + xa..=row + xb].iter().all(|l| l.0 < zmin_key) {
                 continue;
             }
-            row_depths(f, T::of(xa as f64 + 0.5), py, blur, p.perspective, &mut row_z[..n]);
-            for (j, &key) in row_z[..n].iter().enumerate() {
+            row_depths(f, T::of(xa as f64 + 0.5), py, blur, p.perspective, &mut row_z[..n.div_ceil(LANES) * LANES]);
+            for (j, &z) in row_z[..n].iter().enumerate() {
                 let pix = row + xa + j;
+                // `+ 0` turns a −0.0 into +0.0, whose key orders correctly; +∞ marks
+                // non-candidates and orders after every finite depth.
+                let key = if z < T::of(f64::INFINITY) { (z + T::ZERO).order_key() } else { NO_CANDIDATE };
                 // Non-candidates carry NO_CANDIDATE; a full list whose farthest entry orders
                 // before the candidate (depth, then face id) cannot take it.
                 if (key, id) < limits[pix] {
@@ -157,44 +160,63 @@ fn rasterize_band<T: Real>(
     }
 }
 
-/// Depth keys ([`Real::order_key`]) of face `f` at consecutive pixel centres `(x0 + j, py)`,
-/// or [`NO_CANDIDATE`] where the face is not a candidate (outside and at squared distance ≥ `blur`, or behind the camera).
+/// Depths of face `f` at consecutive pixel centres `(x0 + j, py)`, or +∞ where the face is
+/// not a candidate (outside and at squared distance ≥ `blur`, or behind the camera).
+/// `out.len()` must be a multiple of [`LANES`]; values past the span are computed and ignored.
 ///
-/// Branch-free on purpose: inside/outside and the nearest edge vary from pixel to pixel, and
-/// mispredicted branches cost more than evaluating all three edge distances.
+/// Branch-free and in fixed-width chunks on purpose: inside/outside and the nearest edge vary
+/// from pixel to pixel (mispredicted branches cost more than evaluating all three edge
+/// distances), and the fixed chunks let the compiler use SIMD lanes.
 #[inline]
-fn row_depths<T: Real>(f: &FaceSetup<T>, x0: T, py: T, blur: T, perspective: bool, out: &mut [u64]) {
+fn row_depths<T: Real>(f: &FaceSetup<T>, x0: T, py: T, blur: T, perspective: bool, out: &mut [T]) {
     let b0 = barycentric(f, x0, py);
     let inf = T::of(f64::INFINITY);
     let inv_z = [T::ONE / f.z[0], T::ONE / f.z[1], T::ONE / f.z[2]];
-    for (j, o) in out.iter_mut().enumerate() {
-        let dx = T::of(j as f64);
-        let px = x0 + dx;
-        let b = [b0[0] + f.gx[0] * dx, b0[1] + f.gx[1] * dx, b0[2] + f.gx[2] * dx];
-        let inside = (b[0] > T::ZERO || (b[0] == T::ZERO && f.owns[0]))
-            & (b[1] > T::ZERO || (b[1] == T::ZERO && f.owns[1]))
-            & (b[2] > T::ZERO || (b[2] == T::ZERO && f.owns[2]));
-        let mut d2 = inf;
-        for e in 0..3 {
-            let a = f.v[e];
-            let c = f.v[(e + 1) % 3];
-            let (abx, aby) = (c[0] - a[0], c[1] - a[1]);
-            let t = (((px - a[0]) * abx + (py - a[1]) * aby) * f.inv_len2[e]).max_r(T::ZERO).min_r(T::ONE);
-            let (qx, qy) = (px - (a[0] + t * abx), py - (a[1] + t * aby));
-            d2 = d2.min_r(qx * qx + qy * qy);
+    // Per edge e: t(x) = x·tm[e] + tc[e] along the edge, and the offsets of the pixel from
+    // the edge's start.
+    let mut tm = [T::ZERO; 3];
+    let mut tc = [T::ZERO; 3];
+    let mut ab = [[T::ZERO; 2]; 3];
+    let mut ay = [T::ZERO; 3];
+    for e in 0..3 {
+        let a = f.v[e];
+        let c = f.v[(e + 1) % 3];
+        ab[e] = [c[0] - a[0], c[1] - a[1]];
+        ay[e] = py - a[1];
+        tm[e] = ab[e][0] * f.inv_len2[e];
+        tc[e] = (ay[e] * ab[e][1] - a[0] * ab[e][0]) * f.inv_len2[e];
+    }
+    let mut j0 = 0usize;
+    for chunk in out.chunks_exact_mut(LANES) {
+        for (l, o) in chunk.iter_mut().enumerate() {
+            let dx = T::of((j0 + l) as f64);
+            let px = x0 + dx;
+            let b = [b0[0] + f.gx[0] * dx, b0[1] + f.gx[1] * dx, b0[2] + f.gx[2] * dx];
+            let on = |i: usize| if f.owns[i] { b[i] >= T::ZERO } else { b[i] > T::ZERO };
+            let inside = on(0) & on(1) & on(2);
+            let mut d2 = inf;
+            for e in 0..3 {
+                let t = (px * tm[e] + tc[e]).max_r(T::ZERO).min_r(T::ONE);
+                let qx = px - f.v[e][0] - t * ab[e][0];
+                let qy = ay[e] - t * ab[e][1];
+                d2 = d2.min_r(qx * qx + qy * qy);
+            }
+            let w = [b[0].max_r(T::ZERO), b[1].max_r(T::ZERO), b[2].max_r(T::ZERO)];
+            let s = (w[0] + w[1] + w[2]).max_r(T::of(1e-5));
+            let z = if perspective {
+                s / (w[0] * inv_z[0] + w[1] * inv_z[1] + w[2] * inv_z[2])
+            } else {
+                (w[0] * f.z[0] + w[1] * f.z[1] + w[2] * f.z[2]) / s
+            };
+            let candidate = (inside | (d2 < blur)) & (z >= T::ZERO);
+            *o = if candidate { z } else { inf };
         }
-        let w = [b[0].max_r(T::ZERO), b[1].max_r(T::ZERO), b[2].max_r(T::ZERO)];
-        let s = (w[0] + w[1] + w[2]).max_r(T::of(1e-5));
-        let z = if perspective {
-            s / (w[0] * inv_z[0] + w[1] * inv_z[1] + w[2] * inv_z[2])
-        } else {
-            (w[0] * f.z[0] + w[1] * f.z[1] + w[2] * f.z[2]) / s
-        };
-        let candidate = (inside | (d2 < blur)) & (z >= T::ZERO);
-        // `+ 0` turns a −0.0 into +0.0, whose key orders correctly.
-        *o = if candidate { (z + T::ZERO).order_key() } else { NO_CANDIDATE };
+        j0 += LANES;
     }
 }
+
+/// Pixels evaluated together by [`row_depths`].
+const LANES: usize = 8;
 
 /// Per-thread buffers reused across bands.
 pub(crate) struct Scratch<T> {
@@ -205,21 +227,13 @@ pub(crate) struct Scratch<T> {
     limits: Vec<(u64, u32)>,
     /// The band's faces ordered by nearest corner depth.
     order: Vec<(u64, u32)>,
-    /// Candidate depth keys along one row of one face.
-    row_z: Vec<u64>,
-    _real: std::marker::PhantomData<T>,
+    /// Candidate depths along one row of one face (+∞ for non-candidates).
+    row_z: Vec<T>,
 }
 
 impl<T> Default for Scratch<T> {
     fn default() -> Self {
-        Self {
-            lists: Vec::new(),
-            counts: Vec::new(),
-            limits: Vec::new(),
-            order: Vec::new(),
-            row_z: Vec::new(),
-            _real: std::marker::PhantomData,
-        }
+        Self { lists: Vec::new(), counts: Vec::new(), limits: Vec::new(), order: Vec::new(), row_z: Vec::new() }
     }
 }
 

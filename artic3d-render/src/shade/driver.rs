@@ -24,29 +24,29 @@ where
     });
 }
 
-/// Number of row chunks per image in the backward pass: fixed by the batch size only, so the
-/// summation order never depends on the thread count.
-fn chunks_per_image(batch: usize, height: usize) -> usize {
-    (16 / batch.max(1)).clamp(1, height.max(1))
+/// Number of gradient buffers per image in the backward pass: fixed by the batch size only,
+/// so the summation order never depends on the thread count.
+fn chunks_per_image(batch: usize) -> usize {
+    (8 / batch.max(1)).max(1)
 }
 
-/// Runs `f(b, rows, acc)` over row chunks of every image, each chunk accumulating into its own
-/// zeroed buffer of `len` values, and returns the `[B, len]` sum (chunks added in order).
+/// Runs `f(b, rows, acc)` over the row bands of every image and returns the `[B, len]` sum of
+/// the per-chunk buffers `acc` (each zeroed, `len` values). Chunk c of an image takes bands
+/// c, c + C, c + 2C, … (interleaved, so every chunk gets a share of the busy middle rows), and
+/// the chunks are added in order: deterministic for any thread count.
 pub(crate) fn accumulate<T: Real, F>(batch: usize, height: usize, len: usize, f: F) -> Vec<T>
 where
     F: Fn(usize, Range<usize>, &mut [T]) + Sync,
 {
-    let chunks = chunks_per_image(batch, height);
-    let rows_per = height.div_ceil(chunks);
-    let tasks: Vec<(usize, Range<usize>)> = (0..batch)
-        .flat_map(|b| (0..chunks).map(move |c| (b, (c * rows_per).min(height)..((c + 1) * rows_per).min(height))))
-        .collect();
+    let chunks = chunks_per_image(batch);
+    let bands = height.div_ceil(BAND_ROWS);
+    let tasks: Vec<(usize, usize)> = (0..batch).flat_map(|b| (0..chunks).map(move |c| (b, c))).collect();
     let partial: Vec<Vec<T>> = tasks
         .into_par_iter()
-        .map(|(b, rows)| {
+        .map(|(b, c)| {
             let mut acc = vec![T::ZERO; len];
-            if !rows.is_empty() {
-                f(b, rows, &mut acc);
+            for band in (c..bands).step_by(chunks) {
+                f(b, band * BAND_ROWS..((band + 1) * BAND_ROWS).min(height), &mut acc);
             }
             acc
         })
