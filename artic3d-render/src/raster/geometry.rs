@@ -263,6 +263,16 @@ pub(crate) fn nearest_edge<T: Real>(
     }
 }
 
+/// Inside flag and nearest boundary point of face `f` at a pixel centre, without the
+/// clipped barycentrics: `(inside, edge, (d², t, q))`.
+#[inline]
+pub(crate) fn edge_hit<T: Real>(f: &FaceSetup<T>, px: T, py: T) -> (bool, usize, (T, T, [T; 2])) {
+    let b = barycentric(f, px, py);
+    let inside = is_inside(f, b);
+    let (edge, hit) = nearest_edge(f, b, inside, px, py);
+    (inside, edge, hit)
+}
+
 /// Whether a pixel centre is inside face `f` and its squared distance to the boundary: what
 /// the silhouette needs, without the clipped barycentrics.
 #[inline]
@@ -295,16 +305,17 @@ pub(crate) fn depth<T: Real>(f: &FaceSetup<T>, bc: [T; 3], perspective: bool) ->
     }
 }
 
-/// Adds `scale · ∂(d²)/∂(corner positions)` of the sample's nearest edge into `out[corner]`.
+/// Adds `scale · ∂(d²)/∂(corner positions)` into `out[corner]`, for the squared distance
+/// from `(px, py)` to its nearest point `q` at parameter `t` on edge `edge`.
 #[inline]
-pub(crate) fn add_d2_grad<T: Real>(s: &Sample<T>, px: T, py: T, scale: T, out: &mut [[T; 2]; 3]) {
-    let dx = px - s.q[0];
-    let dy = py - s.q[1];
+pub(crate) fn add_d2_grad<T: Real>(edge: usize, t: T, q: [T; 2], px: T, py: T, scale: T, out: &mut [[T; 2]; 3]) {
+    let dx = px - q[0];
+    let dy = py - q[1];
     let two = T::of(2.0);
-    let ka = -two * (T::ONE - s.t) * scale;
-    let kb = -two * s.t * scale;
-    let a = s.edge;
-    let b = (s.edge + 1) % 3;
+    let ka = -two * (T::ONE - t) * scale;
+    let kb = -two * t * scale;
+    let a = edge;
+    let b = (edge + 1) % 3;
     out[a][0] += ka * dx;
     out[a][1] += ka * dy;
     out[b][0] += kb * dx;

@@ -217,7 +217,16 @@ impl LayeredOp {
                         let mut corner = [[T::ZERO; 2]; 3];
                         if !layer.smp.inside {
                             // α = exp(−d²/σ): dα/dd² = −α/σ (0 inside, where α ≡ 1).
-                            add_d2_grad(&layer.smp, px, py, -g_alpha * layer.alpha * inv_sigma, &mut corner);
+                            let smp = &layer.smp;
+                            add_d2_grad(
+                                smp.edge,
+                                smp.t,
+                                smp.q,
+                                px,
+                                py,
+                                -g_alpha * layer.alpha * inv_sigma,
+                                &mut corner,
+                            );
                         }
                         // Colour: c_k = Σ b̂_i a_i.
                         let wgt = layer.trans * layer.alpha;

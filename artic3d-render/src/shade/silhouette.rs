@@ -5,7 +5,7 @@ use candle_core::{CpuStorage, CustomOp1, DType, Layout, Shape, Tensor};
 
 use super::driver::{accumulate, for_each_band, storage_slice};
 use crate::error::{RenderError, Result};
-use crate::raster::geometry::{add_d2_grad, inside_and_d2, sample};
+use crate::raster::geometry::{add_d2_grad, edge_hit, inside_and_d2};
 use crate::raster::input::{check_vertex_shape, float_dtype};
 use crate::raster::kernel::EMPTY;
 use crate::raster::{Cached, Fragments};
@@ -116,19 +116,19 @@ impl SilhouetteOp {
                             break;
                         }
                         let Some(f) = setups[id as usize].as_ref() else { continue };
-                        let smp = sample(f, px, py);
-                        let dist = if smp.inside { -smp.d2 } else { smp.d2 };
-                        let q = one_minus_p(dist * inv_sigma);
-                        prod *= q;
-                        layer.push((id, smp, T::ONE - q));
+                        let (inside, edge, (d2, t, q)) = edge_hit(f, px, py);
+                        let dist = if inside { -d2 } else { d2 };
+                        let keep = one_minus_p(dist * inv_sigma);
+                        prod *= keep;
+                        layer.push((id, inside, edge, t, q, T::ONE - keep));
                     }
-                    for (id, smp, p) in &layer {
+                    for &(id, inside, edge, t, q, p) in &layer {
                         // dα/d dist = −p (1 − α) / σ; d dist / d d² = ∓1.
-                        let sign = if smp.inside { -T::ONE } else { T::ONE };
-                        let scale = -g * *p * prod * inv_sigma * sign;
+                        let sign = if inside { -T::ONE } else { T::ONE };
+                        let scale = -g * p * prod * inv_sigma * sign;
                         let mut corner = [[T::ZERO; 2]; 3];
-                        add_d2_grad(smp, px, py, scale, &mut corner);
-                        for (c, &vi) in corner.iter().zip(&faces[*id as usize]) {
+                        add_d2_grad(edge, t, q, px, py, scale, &mut corner);
+                        for (c, &vi) in corner.iter().zip(&faces[id as usize]) {
                             acc[vi as usize * 3] += c[0];
                             acc[vi as usize * 3 + 1] += c[1];
                         }
