@@ -246,16 +246,23 @@ fn row_span<T: Real>(f: &FaceSetup<T>, py: T, width: usize) -> Option<(usize, us
     let mut lo = f.bbox[0];
     let mut hi = f.bbox[1].min(width as i32 - 1);
     for i in 0..3 {
-        let x = f.span_m[i] * py + f.span_q[i];
+        let m = f.span_m[i] * py;
+        let x = m + f.span_q[i];
         if f.flat_edge[i] {
             if x < T::ZERO {
                 return None;
             }
-        } else if f.span_lower[i] {
-            // Column j (centre j + 0.5) passes when j + 0.5 ≥ x; one column of slack.
-            lo = lo.max(floor_index(x - T::of(0.5)) as i32);
+            continue;
+        }
+        // Rounding slack: 0.05 px plus the relative error of the bound (steep edges have
+        // huge slopes; their bounds then lose all tightness rather than a true candidate).
+        let slack = T::of(0.05) + T::of(1e-4) * (m.max_r(-m) + f.span_q[i].max_r(-f.span_q[i]));
+        if f.span_lower[i] {
+            // Columns j with centre j + 0.5 ≥ x − slack.
+            lo = lo.max(floor_index(x - T::of(0.5) - slack) as i32 + 1);
         } else {
-            hi = hi.min(floor_index(x - T::of(0.5)) as i32 + 1);
+            // Columns j with centre j + 0.5 ≤ x + slack.
+            hi = hi.min(floor_index(x + slack - T::of(0.5)) as i32);
         }
     }
     let lo = lo.max(0);
