@@ -4,7 +4,7 @@
 
 use std::ops::Range;
 
-use candle_core::{CpuStorage, Layout};
+use candle_core::{CpuStorage, Layout, Tensor};
 use rayon::prelude::*;
 
 use crate::raster::kernel::BAND_ROWS;
@@ -67,4 +67,18 @@ pub(crate) fn storage_slice<'a, T: Real>(s: &'a CpuStorage, l: &Layout) -> candl
         .contiguous_offsets()
         .ok_or_else(|| candle_core::Error::Msg("artic3d-render: shader input must be contiguous".into()))?;
     Ok(&s.as_slice::<T>()?[start..end])
+}
+
+/// Runs `f` on a tensor's values as a `&[T]`: borrowed from the CPU storage when the tensor
+/// is contiguous and already `T` (no copy; backward passes receive megabyte-sized
+/// gradients), else copied.
+pub(crate) fn with_values<T: Real, R>(t: &Tensor, f: impl FnOnce(&[T]) -> R) -> candle_core::Result<R> {
+    if t.dtype() == T::DTYPE {
+        let (storage, layout) = t.storage_and_layout();
+        if let (candle_core::Storage::Cpu(cpu), Some((start, end))) = (&*storage, layout.contiguous_offsets()) {
+            return Ok(f(&cpu.as_slice::<T>()?[start..end]));
+        }
+    }
+    let v = t.to_dtype(T::DTYPE)?.flatten_all()?.to_vec1::<T>()?;
+    Ok(f(&v))
 }

@@ -4,7 +4,7 @@
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, DType, Layout, Shape, Tensor};
 
-use super::driver::{accumulate, for_each_band, storage_slice};
+use super::driver::{accumulate, for_each_band, storage_slice, with_values};
 use super::silhouette::check_sigma;
 use crate::error::{RenderError, Result};
 use crate::raster::geometry::{FaceSetup, Sample, add_bary_grad, add_d2_grad, sample};
@@ -148,19 +148,37 @@ impl LayeredOp {
         let all = fr.all_setups(verts);
         let setups = &all.1;
         let mut out = vec![T::ZERO; fr.batch * h * w * (c + 1)];
+        let faces = fr.faces.indices();
+        let inv_sigma = T::of(1.0 / self.sigma_px);
         for_each_band(&mut out, h, w, c + 1, |b, y0, rows| {
-            let mut layers = Vec::with_capacity(k);
-            let mut cols = Vec::with_capacity(k * c);
             let colors = &colors[b * nv * c..(b + 1) * nv * c];
+            let setups = &setups[b];
             for (i, o) in rows.chunks_exact_mut(c + 1).enumerate() {
                 let (row, col) = (y0 + i / w, i % w);
                 let base = ((b * h + row) * w + col) * k;
                 let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
-                let trans = self.layers(&setups[b], &fr.ids[base..base + k], colors, px, py, &mut layers, &mut cols);
-                for (l, layer) in layers.iter().enumerate() {
-                    let wgt = layer.trans * layer.alpha;
+                // Composite front to back on the fly (the backward pass re-collects the
+                // layers it needs).
+                let mut trans = T::ONE;
+                for &id in &fr.ids[base..base + k] {
+                    if id == EMPTY {
+                        break;
+                    }
+                    let Some(f) = setups[id as usize].as_ref() else { continue };
+                    let smp = sample(f, px, py);
+                    let alpha = if smp.inside { T::ONE } else { (-smp.d2 * inv_sigma).exp() };
+                    let wgt = trans * alpha;
+                    let tri = &faces[id as usize];
                     for ch in 0..c {
-                        o[ch] += wgt * cols[l * c + ch];
+                        let mut v = T::ZERO;
+                        for (j, &vi) in tri.iter().enumerate() {
+                            v += smp.bc[j] * colors[vi as usize * c + ch];
+                        }
+                        o[ch] += wgt * v;
+                    }
+                    trans *= T::ONE - alpha;
+                    if trans == T::ZERO {
+                        break;
                     }
                 }
                 for ch in 0..c {
@@ -293,23 +311,22 @@ impl CustomOp2 for LayeredOp {
         grad_res: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
         let (b, nv, c) = (self.frags.batch, self.frags.faces.num_vertices(), self.channels);
+        fn run<T: Cached>(
+            op: &LayeredOp,
+            verts: &Tensor,
+            colors: &Tensor,
+            grad: &Tensor,
+        ) -> candle_core::Result<Vec<T>> {
+            with_values::<T, _>(verts, |v| {
+                with_values::<T, _>(colors, |c| with_values::<T, _>(grad, |g| op.backward(v, c, g)))
+            })?
+            .and_then(|r| r)
+        }
         let both = match verts.dtype() {
             DType::F64 => {
-                let g = self.backward(
-                    &verts.flatten_all()?.to_vec1::<f64>()?,
-                    &colors.flatten_all()?.to_vec1::<f64>()?,
-                    &grad_res.flatten_all()?.to_vec1::<f64>()?,
-                );
-                Tensor::from_vec(g, (b, nv * (3 + c)), verts.device())?
+                Tensor::from_vec(run::<f64>(self, verts, colors, grad_res)?, (b, nv * (3 + c)), verts.device())?
             }
-            _ => {
-                let g = self.backward(
-                    &verts.flatten_all()?.to_vec1::<f32>()?,
-                    &colors.flatten_all()?.to_vec1::<f32>()?,
-                    &grad_res.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?,
-                );
-                Tensor::from_vec(g, (b, nv * (3 + c)), verts.device())?
-            }
+            _ => Tensor::from_vec(run::<f32>(self, verts, colors, grad_res)?, (b, nv * (3 + c)), verts.device())?,
         };
         let g_pos = both.narrow(1, 0, nv * 3)?.reshape((b, nv, 3))?;
         let g_col = both.narrow(1, nv * 3, nv * c)?.reshape((b, nv, c))?;

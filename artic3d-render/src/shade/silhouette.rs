@@ -3,7 +3,7 @@
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp1, DType, Layout, Shape, Tensor};
 
-use super::driver::{accumulate, for_each_band, storage_slice};
+use super::driver::{accumulate, for_each_band, storage_slice, with_values};
 use crate::error::{RenderError, Result};
 use crate::raster::geometry::{add_d2_grad, edge_hit, inside_and_d2};
 use crate::raster::input::{check_vertex_shape, float_dtype};
@@ -158,14 +158,12 @@ impl CustomOp1 for SilhouetteOp {
     fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> candle_core::Result<Option<Tensor>> {
         let grad = match arg.dtype() {
             DType::F64 => {
-                let v = arg.flatten_all()?.to_vec1::<f64>()?;
-                let g = grad_res.flatten_all()?.to_vec1::<f64>()?;
-                Tensor::from_vec(self.backward(&v, &g), arg.shape(), arg.device())?
+                let g = with_values::<f64, _>(arg, |v| with_values::<f64, _>(grad_res, |g| self.backward(v, g)))??;
+                Tensor::from_vec(g, arg.shape(), arg.device())?
             }
             _ => {
-                let v = arg.flatten_all()?.to_vec1::<f32>()?;
-                let g = grad_res.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
-                Tensor::from_vec(self.backward(&v, &g), arg.shape(), arg.device())?
+                let g = with_values::<f32, _>(arg, |v| with_values::<f32, _>(grad_res, |g| self.backward(v, g)))??;
+                Tensor::from_vec(g, arg.shape(), arg.device())?
             }
         };
         Ok(Some(grad))
