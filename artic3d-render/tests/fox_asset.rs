@@ -60,8 +60,9 @@ fn skinning_reproduces_the_ground_truth_posed_vertices() {
             }
         }
     }
+    eprintln!("Fox GT: max posed-vertex error {worst:.2e} (fox ≈ 155 units long)");
     // The fox is ~155 units long: agreement to float precision of the skinning sum.
-    assert!(worst < 1e-2, "max vertex error {worst}");
+    assert!(worst < 1e-3, "max vertex error {worst}");
 }
 
 #[test]
@@ -97,6 +98,9 @@ fn hard_render_with_gt_cameras_reproduces_masks_and_face_ids() {
     }
     let mask_rate = agree as f64 / total as f64;
     let id_rate = ids_agree as f64 / covered as f64;
-    assert!(mask_rate > 0.9995, "mask agreement {mask_rate}");
-    assert!(id_rate > 0.995, "face-id agreement {id_rate}");
+    eprintln!(
+        "Fox GT: mask agreement {mask_rate:.6} over {total} px, face-id agreement {id_rate:.6} over {covered} px"
+    );
+    assert!(mask_rate > 0.99999, "mask agreement {mask_rate}");
+    assert!(id_rate > 0.9995, "face-id agreement {id_rate}");
 }

@@ -181,8 +181,9 @@ pub(crate) fn barycentric<T: Real>(f: &FaceSetup<T>, px: T, py: T) -> [T; 3] {
 /// The coverage test with the fill rule for centres exactly on an edge.
 #[inline]
 pub(crate) fn is_inside<T: Real>(f: &FaceSetup<T>, b: [T; 3]) -> bool {
-    let ok = |i: usize| b[i] > T::ZERO || (b[i] == T::ZERO && f.owns[i]);
-    ok(0) && ok(1) && ok(2)
+    // Non-short-circuit `&`/`|`: branch-free, so it vectorises in the row evaluation.
+    let ok = |i: usize| (b[i] > T::ZERO) | ((b[i] == T::ZERO) & f.owns[i]);
+    ok(0) & ok(1) & ok(2)
 }
 
 /// Full evaluation of a face at a pixel centre (barycentrics, clip, edge distance).

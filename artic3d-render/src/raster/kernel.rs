@@ -4,7 +4,7 @@
 
 use rayon::prelude::*;
 
-use super::geometry::{FaceSetup, barycentric, floor_index, setup_face};
+use super::geometry::{FaceSetup, barycentric, floor_index, is_inside, setup_face};
 use crate::real::Real;
 
 /// Marks an unused fragment slot.
@@ -95,6 +95,7 @@ pub(crate) fn rasterize_mesh<T: Real>(setups: &[Option<FaceSetup<T>>], p: PixelP
     });
 }
 
+// Kept out of line so that profiles attribute the rasterizer's time to it.
 #[inline(never)]
 fn rasterize_band<T: Real>(
     setups: &[Option<FaceSetup<T>>],
@@ -106,9 +107,9 @@ fn rasterize_band<T: Real>(
 ) {
     let k = p.k;
     let rows = ids.len() / (p.width * k);
-    // Unsorted candidate lists per pixel (appended while not full; once full, the farthest
-    // entry is replaced), sorted once at the end: far cheaper than sorted insertion when
-    // faces arrive in arbitrary depth order. Stale list entries are never read (`counts`).
+    // Candidate lists per pixel: appended while not full, then a max-heap whose root (the
+    // farthest entry) a nearer candidate replaces; sorted once at the end of the band. Stale
+    // list entries are never read (`counts`).
     scratch.lists.resize(ids.len(), (0, EMPTY));
     scratch.counts.clear();
     scratch.counts.resize(rows * p.width, 0);
@@ -192,8 +193,7 @@ fn row_depths<T: Real>(f: &FaceSetup<T>, x0: T, py: T, blur: T, perspective: boo
             let dx = T::of((j0 + l) as f64);
             let px = x0 + dx;
             let b = [b0[0] + f.gx[0] * dx, b0[1] + f.gx[1] * dx, b0[2] + f.gx[2] * dx];
-            let on = |i: usize| if f.owns[i] { b[i] >= T::ZERO } else { b[i] > T::ZERO };
-            let inside = on(0) & on(1) & on(2);
+            let inside = is_inside(f, b);
             let mut d2 = inf;
             for e in 0..3 {
                 let t = (px * tm[e] + tc[e]).max_r(T::ZERO).min_r(T::ONE);
