@@ -179,3 +179,36 @@ fn bad_input_fails_cleanly_without_partial_files() {
     assert!(e.contains("b_Wing"), "{e}");
     assert!(!out.join("s/gt.json").exists());
 }
+
+#[test]
+fn bundled_demo_data_is_reproduced_by_synth() {
+    // The command of examples/data/fox/README.md, into a scratch folder.
+    let out = scratch("demo");
+    let data = root().join("examples/data/fox");
+    let joints = "b_Head_05,b_Neck_04,b_Hip_01,b_Tail01_012,b_Tail03_014,b_LeftUpperArm_09,b_LeftForeArm_010,b_LeftHand_011,b_RightUpperArm_06,b_RightForeArm_07,b_RightHand_08,b_LeftLeg01_015,b_LeftLeg02_016,b_LeftFoot02_018,b_RightLeg01_019,b_RightLeg02_020,b_RightFoot02_022";
+    run_ok(
+        bin()
+            .args(["synth", "--count", "12", "--size", "256x256", "--seed", "1", "--joints", joints, "--asset"])
+            .arg(fox())
+            .arg("--out")
+            .arg(&out),
+    );
+    let gt = |dir: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.join("gt.json")).unwrap()).unwrap()
+    };
+    assert_eq!(gt(&out), gt(&data), "gt.json");
+    for i in 0..12 {
+        let name = format!("{i:04}");
+        assert_eq!(
+            gray(&out.join(format!("masks/{name}.png"))),
+            gray(&data.join(format!("masks/{name}.png"))),
+            "mask {name}"
+        );
+        // Colours may move at depth near-ties if the rasterizer's rounding changes; allow a
+        // handful of pixels.
+        let a = image::open(out.join(format!("images/{name}.png"))).unwrap().to_rgb8();
+        let b = image::open(data.join(format!("images/{name}.png"))).unwrap().to_rgb8();
+        let differ = a.pixels().zip(b.pixels()).filter(|(p, q)| p != q).count();
+        assert!(differ <= 64, "image {name}: {differ} pixels differ");
+    }
+}
