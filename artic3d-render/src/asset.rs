@@ -20,8 +20,11 @@ pub struct Texture {
 
 impl Texture {
     /// Bilinear sample (repeat wrap, glTF's default) at UV `(u, v)`, v down as glTF; RGB in
-    /// [0, 1].
+    /// [0, 1]. An empty or malformed texture samples as white.
     pub fn sample(&self, u: f32, v: f32) -> [f32; 3] {
+        if self.width == 0 || self.height == 0 || self.rgba.len() < self.width * self.height * 4 {
+            return [1.0; 3];
+        }
         let x = u * self.width as f32 - 0.5;
         let y = v * self.height as f32 - 0.5;
         let (x0, y0) = (x.floor(), y.floor());
