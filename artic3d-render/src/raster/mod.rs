@@ -54,29 +54,23 @@ pub(crate) trait Cached: Real {
     fn get(cache: &SetupCache) -> Option<&Arc<(Vec<Self>, Setups<Self>)>>;
 }
 
-impl Cached for f32 {
-    fn wrap(verts: Vec<Self>, setups: Setups<Self>) -> SetupCache {
-        SetupCache::F32(Arc::new((verts, setups)))
-    }
-    fn get(cache: &SetupCache) -> Option<&Arc<(Vec<Self>, Setups<Self>)>> {
-        match cache {
-            SetupCache::F32(c) => Some(c),
-            SetupCache::F64(_) => None,
+macro_rules! impl_cached {
+    ($t:ty, $variant:ident) => {
+        impl Cached for $t {
+            fn wrap(verts: Vec<Self>, setups: Setups<Self>) -> SetupCache {
+                SetupCache::$variant(Arc::new((verts, setups)))
+            }
+            fn get(cache: &SetupCache) -> Option<&Arc<(Vec<Self>, Setups<Self>)>> {
+                match cache {
+                    SetupCache::$variant(c) => Some(c),
+                    _ => None,
+                }
+            }
         }
-    }
+    };
 }
-
-impl Cached for f64 {
-    fn wrap(verts: Vec<Self>, setups: Setups<Self>) -> SetupCache {
-        SetupCache::F64(Arc::new((verts, setups)))
-    }
-    fn get(cache: &SetupCache) -> Option<&Arc<(Vec<Self>, Setups<Self>)>> {
-        match cache {
-            SetupCache::F64(c) => Some(c),
-            SetupCache::F32(_) => None,
-        }
-    }
-}
+impl_cached!(f32, F32);
+impl_cached!(f64, F64);
 
 /// Per-fragment quantities recomputed from the vertices, as pytorch3d's `Fragments`.
 #[derive(Clone, Debug)]
