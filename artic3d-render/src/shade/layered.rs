@@ -96,6 +96,22 @@ struct Layer<T> {
     trans: T,
 }
 
+/// The layered occupancy of a fragment: 1 inside, `exp(−d²/σ)` outside.
+#[inline]
+fn occupancy<T: Real>(smp: &Sample<T>, inv_sigma: T) -> T {
+    if smp.inside { T::ONE } else { (-smp.d2 * inv_sigma).exp() }
+}
+
+/// Channel `ch` of the attributes (`[V, C]`) of triangle `tri` at clipped barycentrics `bc`.
+#[inline]
+fn interpolate<T: Real>(tri: &[u32; 3], bc: &[T; 3], colors: &[T], c: usize, ch: usize) -> T {
+    let mut v = T::ZERO;
+    for (j, &vi) in tri.iter().enumerate() {
+        v += bc[j] * colors[vi as usize * c + ch];
+    }
+    v
+}
+
 impl LayeredOp {
     /// Collects the visible layers of a pixel (stopping after the first opaque one) and their
     /// colours into `cols` (`layers × C`). Returns the final transmittance.
@@ -122,15 +138,9 @@ impl LayeredOp {
             }
             let Some(f) = setups[id as usize].as_ref() else { continue };
             let smp = sample(f, px, py);
-            let alpha = if smp.inside { T::ONE } else { (-smp.d2 * inv_sigma).exp() };
+            let alpha = occupancy(&smp, inv_sigma);
             let tri = &faces[id as usize];
-            for ch in 0..c {
-                let mut v = T::ZERO;
-                for (j, &vi) in tri.iter().enumerate() {
-                    v += smp.bc[j] * colors[vi as usize * c + ch];
-                }
-                cols.push(v);
-            }
+            cols.extend((0..c).map(|ch| interpolate(tri, &smp.bc, colors, c, ch)));
             out.push(Layer { id, smp, alpha, trans });
             trans *= T::ONE - alpha;
             if trans == T::ZERO {
@@ -166,15 +176,11 @@ impl LayeredOp {
                     }
                     let Some(f) = setups[id as usize].as_ref() else { continue };
                     let smp = sample(f, px, py);
-                    let alpha = if smp.inside { T::ONE } else { (-smp.d2 * inv_sigma).exp() };
+                    let alpha = occupancy(&smp, inv_sigma);
                     let wgt = trans * alpha;
                     let tri = &faces[id as usize];
                     for ch in 0..c {
-                        let mut v = T::ZERO;
-                        for (j, &vi) in tri.iter().enumerate() {
-                            v += smp.bc[j] * colors[vi as usize * c + ch];
-                        }
-                        o[ch] += wgt * v;
+                        o[ch] += wgt * interpolate(tri, &smp.bc, colors, c, ch);
                     }
                     trans *= T::ONE - alpha;
                     if trans == T::ZERO {
