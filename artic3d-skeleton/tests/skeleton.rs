@@ -1,0 +1,116 @@
+//! Skeleton type: JSON round trip, validation, mirror maps, kinematic helpers.
+
+use artic3d_skeleton::{Skeleton, SkeletonError};
+
+/// A small quadruped: root (0), neck (1), head (2), two front legs (3, 4), two hind legs
+/// (5, 6) hanging from the root, tail (7).
+fn quadruped() -> Skeleton {
+    let joints = vec![
+        [0.0, 0.0, 0.0],
+        [0.0, 0.05, 0.2],
+        [0.0, 0.1, 0.3],
+        [-0.05, -0.25, 0.15],
+        [0.05, -0.25, 0.15],
+        [-0.05, -0.25, -0.15],
+        [0.05, -0.25, -0.15],
+        [0.0, 0.05, -0.3],
+    ];
+    let parents = vec![0, 0, 1, 0, 0, 0, 0, 0];
+    let mut s = Skeleton::new(
+        joints,
+        parents,
+        vec![0, 1, 2, 2, 3, 3, 4],
+        vec![0.3, 0.4, 0.2, 0.1, 0.2, 0.2, 0.1],
+        vec![1.2, 1.5, 1.3, 1.4, 1.3, 1.2, 1.1],
+    )
+    .unwrap();
+    s.azimuth = vec![0.5, -1.0];
+    s
+}
+
+#[test]
+fn json_round_trip_keeps_everything() {
+    let s = quadruped();
+    let back = Skeleton::from_json_str(&s.to_json_string()).unwrap();
+    assert_eq!(s, back);
+    assert!(s.to_json_string().contains("\"version\": 1"));
+}
+
+#[test]
+fn reference_files_without_version_are_read() {
+    let text = r#"{"azimuth":[0.1],"nb":1,"joints":[[0,0,0],[0,-0.1,0]],"joints_parent":[0,0],
+        "part_dino":[3],"part_scale_xz":[0.5],"part_scale_y":[1.2]}"#;
+    let s = Skeleton::from_json_str(text).unwrap();
+    assert_eq!(s.part_clusters, vec![3]);
+    assert_eq!(s.rest_joints()[1], [0.0, -0.2, 0.0]);
+}
+
+#[test]
+fn validation_rejects_bad_skeletons() {
+    let base = quadruped();
+    let mut s = base.clone();
+    s.parents[3] = 5; // a child before its parent (this is how a cycle shows up too)
+    assert!(matches!(s.validate(), Err(SkeletonError::BadParent { joint: 3, parent: 5 })));
+    let mut s = base.clone();
+    s.parents[2] = 2; // self-loop
+    assert!(matches!(s.validate(), Err(SkeletonError::BadParent { .. })));
+    let mut s = base.clone();
+    s.joints[4][1] = f64::NAN;
+    assert!(matches!(s.validate(), Err(SkeletonError::NonFinite { field: "joints", index: 4 })));
+    let mut s = base.clone();
+    s.part_scale_y.pop();
+    assert!(matches!(s.validate(), Err(SkeletonError::Length { field: "part_scale_y", .. })));
+    let mut s = base.clone();
+    s.joints[2] = s.joints[1];
+    assert!(matches!(s.validate(), Err(SkeletonError::ZeroLengthBone { bone: 1 })));
+    assert!(matches!(Skeleton::new(vec![[0.0; 3]], vec![0], vec![], vec![], vec![]), Err(SkeletonError::Empty)));
+    assert!(matches!(Skeleton::from_json_str("{\"nb\": 1}"), Err(SkeletonError::Json(_))));
+    let newer = base.to_json_string().replace("\"version\": 1", "\"version\": 99");
+    assert!(matches!(Skeleton::from_json_str(&newer), Err(SkeletonError::Version(99))));
+}
+
+#[test]
+fn mirror_maps_pair_left_and_right() {
+    let s = quadruped();
+    assert_eq!(s.joint_mirror(), vec![0, 1, 2, 4, 3, 6, 5, 7]);
+    // Bone b ends at joint b + 1.
+    assert_eq!(s.bone_mirror(), vec![0, 1, 3, 2, 5, 4, 6]);
+    assert_eq!(s.symmetric_bone_pairs(), vec![(2, 3), (4, 5)]);
+    let codes = s.part_codes();
+    assert!((codes[2][0] - 0.15).abs() < 1e-12 && (codes[3][0] - 0.15).abs() < 1e-12);
+    assert!((codes[0][1] - 1.2).abs() < 1e-12);
+}
+
+#[test]
+fn descendants_and_depths() {
+    let s = quadruped();
+    let d = s.descendants();
+    assert!(d[0].iter().all(|&x| x));
+    assert_eq!(d[1], vec![false, true, true, false, false, false, false, false]);
+    assert_eq!((0..s.num_bones()).map(|b| s.bone_depth(b)).collect::<Vec<_>>(), vec![1, 2, 1, 1, 1, 1, 1]);
+}
+
+#[test]
+fn rest_alignment_points_the_sphere_axis_down_the_bone() {
+    let s = quadruped();
+    for (b, r) in s.rest_alignment().iter().enumerate() {
+        let (p, c) = s.bone_joints(b);
+        let mut d: Vec<f64> = (0..3).map(|i| s.joints[c][i] - s.joints[p][i]).collect();
+        let n = d.iter().map(|x| x * x).sum::<f64>().sqrt();
+        d.iter_mut().for_each(|x| *x /= n);
+        if d[1] > 0.0 {
+            d.iter_mut().for_each(|x| *x = -*x);
+        }
+        // R · (0, −1, 0) is minus the second column.
+        for i in 0..3 {
+            assert!((-r[i][1] - d[i]).abs() < 1e-12, "bone {b}");
+        }
+        // Orthonormal.
+        for i in 0..3 {
+            for j in 0..3 {
+                let dot: f64 = (0..3).map(|k| r[k][i] * r[k][j]).sum();
+                assert!((dot - f64::from(u8::from(i == j))).abs() < 1e-12);
+            }
+        }
+    }
+}
