@@ -1,2 +1,21 @@
-//! The articulated model, losses, optimisation stages, export and evaluation of ARTIC3D — not yet implemented (see the project issues).
+//! # artic3d-core
+//!
+//! The ARTIC3D method on Candle: the articulated part model (skeleton, forward kinematics,
+//! part MLPs on icospheres, mirror symmetry), its losses, the staged optimisation, and the
+//! exports and evaluation.
 #![deny(missing_docs)]
+
+mod error;
+mod euler;
+pub mod losses;
+mod mirror;
+mod mlp;
+mod model;
+mod sphere;
+
+pub use error::{CoreError, Result};
+pub use euler::euler_to_matrix;
+pub use mirror::mirror_map;
+pub use mlp::{FIRST_INSTANCE_LAYER, MLP_LAYERS, PartMlps};
+pub use model::{ArticulatedModel, InstanceParams, Posed, part_faces, sphere_tensor, to_screen};
+pub use sphere::SphereMesh;
