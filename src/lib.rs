@@ -20,7 +20,13 @@
 //! - `cuda`, `metal`: forwarded to Candle.
 #![deny(missing_docs)]
 
+mod optimizer;
+pub mod evaluate;
+pub mod run_folder;
+
 pub use artic3d_core as core;
+pub use artic3d_core::{ReconstructConfig, Reconstruction};
+pub use optimizer::{Optimizer, OptimizerBuilder, ProgressFn};
 pub use artic3d_diffusion as diffusion;
 pub use artic3d_render as render;
 pub use artic3d_skeleton as skeleton;

@@ -1,5 +1,7 @@
 //! Command-line interface: argument definitions and dispatch.
 
+mod eval;
+mod reconstruct;
 mod render;
 mod synth;
 
@@ -19,6 +21,10 @@ enum Command {
     Synth(synth::SynthArgs),
     /// Render a mesh with a camera into a PNG (mask, soft silhouette, RGB or depth).
     Render(render::RenderArgs),
+    /// Reconstruct articulated, textured models from a folder of photos (+ masks, skeleton).
+    Reconstruct(reconstruct::ReconstructArgs),
+    /// Evaluate a run folder: keypoint-transfer PCK and mask IoU (eval.json).
+    Eval(eval::EvalArgs),
 }
 
 /// Runs a parsed command line.
@@ -26,6 +32,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Synth(a) => synth::run(a),
         Command::Render(a) => render::run(a),
+        Command::Reconstruct(a) => reconstruct::run(a),
+        Command::Eval(a) => eval::run(a),
     }
 }
 

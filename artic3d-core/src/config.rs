@@ -1,0 +1,286 @@
+//! Plain, serialisable configurations: the stage schedule of spec §9 and two presets.
+
+use serde::{Deserialize, Serialize};
+
+/// A group of trainable parameters.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Variable {
+    /// Global rotation, translation and scale of every instance.
+    GlobalPose,
+    /// Bone rotations of every instance.
+    BoneRot,
+    /// Part codes (radius and length per part).
+    PartCodes,
+    /// Every layer of the shared part MLPs.
+    Mlp,
+    /// The instance layers (5–9) of an instance's MLP copy.
+    InstanceMlp,
+    /// The instance's texture logits.
+    Texture,
+}
+
+/// Loss weights of one stage (0 = not used). Field names are the reference's loss names.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+#[allow(missing_docs)]
+pub struct LossWeights {
+    pub feat: f64,
+    pub sil: f64,
+    pub part_cent: f64,
+    pub can_prior: f64,
+    pub global_prior: f64,
+    pub pose_prior: f64,
+    pub shape_prior: f64,
+    pub instance: f64,
+    pub lap: f64,
+    pub norm: f64,
+    pub inflat: f64,
+    pub text: f64,
+    pub text_init: f64,
+}
+
+/// One optimisation stage (one `optimize` call of the reference).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct StageConfig {
+    /// Short name (`G`, `P1`, …, `I3`).
+    pub name: String,
+    /// Trainable parameter groups.
+    pub vars: Vec<Variable>,
+    /// Iterations.
+    pub iters: usize,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Bone-level freezing: 1 = only root-attached bones move, 2 = depth ≤ 2, else all.
+    pub level: u32,
+    /// Icosphere level of the part meshes.
+    pub mesh_level: u32,
+    /// Whether the MLP deformation is used.
+    pub deform: bool,
+    /// Weight of the image coordinates in the `feat` loss.
+    pub w_xy: f64,
+    /// σ (NDC²) of the soft renderers.
+    pub sigma: f64,
+    /// σ decay ×0.1 every 30 iterations in the second half (stage A).
+    pub sigma_decay: bool,
+    /// Loss weights.
+    pub weights: LossWeights,
+}
+
+impl Default for StageConfig {
+    fn default() -> Self {
+        Self {
+            name: String::new(),
+            vars: Vec::new(),
+            iters: 100,
+            lr: 0.05,
+            level: 0,
+            mesh_level: 2,
+            deform: false,
+            w_xy: 2.0,
+            sigma: 1e-4,
+            sigma_decay: false,
+            weights: LossWeights::default(),
+        }
+    }
+}
+
+/// The initial-azimuth search used when the skeleton carries no azimuths for the images:
+/// every image starts from `candidates` evenly spaced azimuths, the global stage runs
+/// `iters` iterations on all of them at `size` pixels, and the best silhouette IoU wins.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct AzimuthSearch {
+    /// Number of candidate azimuths per image (0 disables the search).
+    pub candidates: usize,
+    /// Iterations of the global stage per candidate.
+    pub iters: usize,
+    /// Render side during the search.
+    pub size: usize,
+}
+
+impl Default for AzimuthSearch {
+    fn default() -> Self {
+        Self { candidates: 8, iters: 40, size: 128 }
+    }
+}
+
+/// Everything a reconstruction needs besides its inputs. Every field has a default (the
+/// `fast` preset); [`ReconstructConfig::paper`] gives the reference's numbers.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ReconstructConfig {
+    /// Working (render and optimisation) side in pixels.
+    pub size: usize,
+    /// Faces per pixel of the soft renderers.
+    pub faces_per_pixel: usize,
+    /// Crop side as a multiple of the mask's longer box side.
+    pub crop_margin: f64,
+    /// Side of the low-resolution mask/feature grid of the `feat` loss.
+    pub feature_grid: usize,
+    /// Initial effective global scale (the reference's `1 + 0.1·1`).
+    pub init_scale: f64,
+    /// Icosphere level of the regulariser meshes (lap, norm, shape and instance priors).
+    pub reg_level: u32,
+    /// Initial-azimuth search.
+    pub azimuth_search: AzimuthSearch,
+    /// The joint stages, in order.
+    pub joint_stages: Vec<StageConfig>,
+    /// Icosphere level of exported meshes.
+    pub export_level: u32,
+}
+
+impl Default for ReconstructConfig {
+    fn default() -> Self {
+        Self::fast()
+    }
+}
+
+fn w(f: impl FnOnce(&mut LossWeights)) -> LossWeights {
+    let mut l = LossWeights::default();
+    f(&mut l);
+    l
+}
+
+/// The joint schedule of spec §9.1 with iteration counts multiplied by `scale`.
+fn joint_schedule(scale: f64) -> Vec<StageConfig> {
+    use Variable::*;
+    let it = |n: usize| ((n as f64 * scale).round() as usize).max(1);
+    let pose_w = || {
+        w(|l| {
+            l.feat = 1.0;
+            l.global_prior = 0.01;
+            l.can_prior = 0.1;
+            l.pose_prior = 0.01;
+        })
+    };
+    let base_w = || {
+        let mut l = pose_w();
+        l.sil = 0.05;
+        l
+    };
+    let shape_w = |global: bool| {
+        w(|l| {
+            l.feat = 1.0;
+            l.pose_prior = 0.01;
+            l.sil = 0.1;
+            l.shape_prior = 0.2;
+            l.lap = 0.02;
+            l.norm = 0.02;
+            l.inflat = 1e-4;
+            if global {
+                l.global_prior = 0.01;
+                l.can_prior = 0.1;
+            }
+        })
+    };
+    let st = |name: &str, vars: Vec<Variable>, iters, lr, level, mesh_level, deform, w_xy, weights| StageConfig {
+        name: name.into(),
+        vars,
+        iters,
+        lr,
+        level,
+        mesh_level,
+        deform,
+        w_xy,
+        sigma: 1e-4,
+        sigma_decay: false,
+        weights,
+    };
+    let g = w(|l| {
+        l.feat = 0.5;
+        l.part_cent = 0.5;
+        l.global_prior = 0.5;
+    });
+    let mut v = vec![st("G", vec![GlobalPose], it(100), 0.05, 0, 2, false, 2.0, g)];
+    for (i, lev) in [1, 2, 3].iter().enumerate() {
+        v.push(st(&format!("P{}", i + 1), vec![GlobalPose, BoneRot], it(100), 0.05, *lev, 2, false, 2.0, pose_w()));
+    }
+    for (i, lev) in [1, 2, 3].iter().enumerate() {
+        v.push(st(
+            &format!("B{}", i + 1),
+            vec![GlobalPose, BoneRot, PartCodes],
+            it(100),
+            0.01,
+            *lev,
+            2,
+            false,
+            2.0,
+            base_w(),
+        ));
+    }
+    v.push(st("S", vec![PartCodes, Mlp], it(100), 5e-3, 3, 2, true, 1.0, shape_w(false)));
+    let mut a = st("A", vec![GlobalPose, BoneRot, PartCodes, Mlp], it(300), 5e-3, 3, 3, true, 1.0, shape_w(true));
+    a.sigma_decay = true;
+    v.push(a);
+    v
+}
+
+impl ReconstructConfig {
+    /// The reference's numbers: 512 px, K = 50, 1000 joint iterations, level-5 regularisers.
+    pub fn paper() -> Self {
+        Self {
+            size: 512,
+            faces_per_pixel: 50,
+            crop_margin: 1.25,
+            feature_grid: 64,
+            init_scale: 1.1,
+            reg_level: 5,
+            azimuth_search: AzimuthSearch { candidates: 8, iters: 50, size: 128 },
+            joint_stages: joint_schedule(1.0),
+            export_level: 4,
+        }
+    }
+
+    /// A CPU-friendly preset: 256 px, K = 16, 40 % of the joint iterations, level-3
+    /// regularisers.
+    pub fn fast() -> Self {
+        Self {
+            size: 256,
+            faces_per_pixel: 16,
+            crop_margin: 1.25,
+            feature_grid: 64,
+            init_scale: 1.1,
+            reg_level: 3,
+            azimuth_search: AzimuthSearch::default(),
+            joint_stages: joint_schedule(0.4),
+            export_level: 3,
+        }
+    }
+
+    /// A preset by name (`fast` or `paper`).
+    pub fn preset(name: &str) -> Option<Self> {
+        match name {
+            "fast" => Some(Self::fast()),
+            "paper" => Some(Self::paper()),
+            _ => None,
+        }
+    }
+
+    /// Checks ranges.
+    ///
+    /// # Errors
+    /// A [`crate::CoreError::Config`] naming the bad field.
+    pub fn validate(&self) -> crate::Result<()> {
+        let bad = |m: String| Err(crate::CoreError::Config(m));
+        if self.size < 32 {
+            return bad(format!("size {} is below 32", self.size));
+        }
+        if self.faces_per_pixel == 0 {
+            return bad("faces_per_pixel must be ≥ 1".into());
+        }
+        if !(self.crop_margin >= 1.0) {
+            return bad("crop_margin must be ≥ 1".into());
+        }
+        if self.feature_grid < 2 {
+            return bad("feature_grid must be ≥ 2".into());
+        }
+        for s in &self.joint_stages {
+            if !(s.lr > 0.0) || !(s.sigma > 0.0) || s.mesh_level > 5 {
+                return bad(format!("stage {}: lr and sigma must be > 0 and mesh_level ≤ 5", s.name));
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,104 @@
+//! `artic3d reconstruct`.
+
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+
+use anyhow::{Context, bail};
+use artic3d::{Optimizer, ReconstructConfig};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum Preset {
+    /// 256 px, fewer iterations: minutes on a laptop CPU.
+    Fast,
+    /// The reference's numbers (512 px, K = 50, 1000 joint iterations).
+    Paper,
+}
+
+#[derive(Debug, Args)]
+pub struct ReconstructArgs {
+    /// Folder of input PNG images.
+    #[arg(long)]
+    images: PathBuf,
+    /// Folder of foreground masks named like the images (required for now).
+    #[arg(long)]
+    masks: Option<PathBuf>,
+    /// Skeleton JSON (required until skeleton discovery lands).
+    #[arg(long)]
+    skeleton: Option<PathBuf>,
+    /// A TOML configuration (a `run.toml` of an earlier run works); overrides --preset.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Configuration preset.
+    #[arg(long, value_enum, default_value = "fast")]
+    preset: Preset,
+    /// Random seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output run folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// No progress bars.
+    #[arg(long)]
+    quiet: bool,
+}
+
+pub fn run(a: ReconstructArgs) -> anyhow::Result<()> {
+    let config = match &a.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            artic3d::run_folder::config_from_toml(&text).with_context(|| format!("parsing {}", p.display()))?
+        }
+        None => match a.preset {
+            Preset::Fast => ReconstructConfig::fast(),
+            Preset::Paper => ReconstructConfig::paper(),
+        },
+    };
+    let Some(skeleton) = &a.skeleton else {
+        bail!("--skeleton is required: automatic skeleton discovery is not implemented yet");
+    };
+    let bar: Arc<Mutex<Option<(String, ProgressBar)>>> = Arc::new(Mutex::new(None));
+    let quiet = a.quiet;
+    let bar2 = bar.clone();
+    let mut builder = Optimizer::builder().images(&a.images).skeleton_file(skeleton).config(config).seed(a.seed);
+    if let Some(m) = &a.masks {
+        builder = builder.masks(m);
+    }
+    let opt = builder
+        .progress(move |p| {
+            if quiet {
+                return;
+            }
+            let Ok(mut g) = bar2.lock() else { return };
+            if g.as_ref().is_none_or(|(name, _)| name != p.stage) {
+                if let Some((_, b)) = g.take() {
+                    b.finish();
+                }
+                let b = ProgressBar::new(p.iters as u64);
+                b.set_style(
+                    ProgressStyle::with_template("{prefix:>16} [{bar:30}] {pos}/{len} {msg} ({elapsed})")
+                        .unwrap_or_else(|_| ProgressStyle::default_bar())
+                        .progress_chars("=> "),
+                );
+                b.set_prefix(p.stage.to_string());
+                *g = Some((p.stage.to_string(), b));
+            }
+            if let Some((_, b)) = g.as_ref() {
+                b.set_position(p.iter as u64);
+                b.set_message(format!("loss {:.5}", p.loss));
+            }
+        })
+        .build()?;
+    let start = std::time::Instant::now();
+    let rec = opt.run()?;
+    if let Ok(mut g) = bar.lock()
+        && let Some((_, b)) = g.take()
+    {
+        b.finish();
+    }
+    let summary = artic3d::run_folder::write(&a.out, &opt, &rec, start.elapsed().as_secs_f64())?;
+    println!("wrote {}", a.out.display());
+    println!("mean silhouette IoU {:.4} over {} images, {:.1} s", summary.mean_iou, summary.ious.len(), summary.seconds);
+    Ok(())
+}

@@ -1,0 +1,193 @@
+//! The embeddable entry point: [`Optimizer::builder`] → [`Reconstruction`].
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use artic3d_core::{CoreError, Hooks, InputImage, Progress, ReconstructConfig, Reconstruction, read_collection};
+use artic3d_skeleton::Skeleton;
+use candle_core::Device;
+
+/// A progress callback.
+pub type ProgressFn = Arc<dyn Fn(&Progress<'_>) + Send + Sync>;
+
+/// Builds a reconstruction of one image collection.
+///
+/// ```no_run
+/// use artic3d::{Optimizer, ReconstructConfig};
+/// let rec = Optimizer::builder()
+///     .images("photos/")
+///     .masks("masks/")
+///     .skeleton_file("skeleton.json")
+///     .config(ReconstructConfig::fast())
+///     .seed(7)
+///     .build()?
+///     .run()?;
+/// println!("{} instances", rec.model.num_instances());
+/// # Ok::<(), artic3d::core::CoreError>(())
+/// ```
+#[derive(Default)]
+pub struct OptimizerBuilder {
+    images: Option<PathBuf>,
+    masks: Option<PathBuf>,
+    inputs: Option<Vec<InputImage>>,
+    skeleton: Option<Skeleton>,
+    skeleton_file: Option<PathBuf>,
+    config: Option<ReconstructConfig>,
+    seed: u64,
+    device: Option<Device>,
+    progress: Option<ProgressFn>,
+    cancel: Option<Arc<AtomicBool>>,
+}
+
+/// A configured reconstruction, ready to [`Optimizer::run`].
+pub struct Optimizer {
+    inputs: Vec<InputImage>,
+    skeleton: Skeleton,
+    config: ReconstructConfig,
+    seed: u64,
+    device: Device,
+    progress: Option<ProgressFn>,
+    cancel: Option<Arc<AtomicBool>>,
+}
+
+impl Optimizer {
+    /// A builder with the `fast` preset, seed 0 and the CPU.
+    pub fn builder() -> OptimizerBuilder {
+        OptimizerBuilder::default()
+    }
+
+    /// The resolved configuration.
+    pub fn config(&self) -> &ReconstructConfig {
+        &self.config
+    }
+
+    /// The skeleton in use.
+    pub fn skeleton(&self) -> &Skeleton {
+        &self.skeleton
+    }
+
+    /// The loaded images.
+    pub fn inputs(&self) -> &[InputImage] {
+        &self.inputs
+    }
+
+    /// The seed.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// Runs every stage.
+    ///
+    /// # Errors
+    /// Tensor errors, a non-finite loss, or cancellation.
+    pub fn run(&self) -> Result<Reconstruction, CoreError> {
+        let progress = self.progress.clone();
+        let cb = move |p: &Progress<'_>| {
+            if let Some(f) = &progress {
+                f(p);
+            }
+        };
+        let hooks = Hooks { progress: Some(&cb), cancel: self.cancel.as_deref() };
+        artic3d_core::reconstruct(&self.inputs, &self.skeleton, &self.config, self.seed, &self.device, hooks)
+    }
+}
+
+impl OptimizerBuilder {
+    /// Folder of input PNG images.
+    pub fn images(mut self, dir: impl AsRef<Path>) -> Self {
+        self.images = Some(dir.as_ref().to_path_buf());
+        self
+    }
+
+    /// Folder of masks named like the images (required until DINO masks land).
+    pub fn masks(mut self, dir: impl AsRef<Path>) -> Self {
+        self.masks = Some(dir.as_ref().to_path_buf());
+        self
+    }
+
+    /// Images already in memory (instead of [`OptimizerBuilder::images`]).
+    pub fn inputs(mut self, inputs: Vec<InputImage>) -> Self {
+        self.inputs = Some(inputs);
+        self
+    }
+
+    /// The skeleton.
+    pub fn skeleton(mut self, skeleton: Skeleton) -> Self {
+        self.skeleton = Some(skeleton);
+        self
+    }
+
+    /// A skeleton JSON file.
+    pub fn skeleton_file(mut self, path: impl AsRef<Path>) -> Self {
+        self.skeleton_file = Some(path.as_ref().to_path_buf());
+        self
+    }
+
+    /// The configuration (default: [`ReconstructConfig::fast`]).
+    pub fn config(mut self, config: ReconstructConfig) -> Self {
+        self.config = Some(config);
+        self
+    }
+
+    /// The random seed (jitter, MLP initialisation).
+    pub fn seed(mut self, seed: u64) -> Self {
+        self.seed = seed;
+        self
+    }
+
+    /// The Candle device (default CPU).
+    pub fn device(mut self, device: Device) -> Self {
+        self.device = Some(device);
+        self
+    }
+
+    /// A callback after every iteration.
+    pub fn progress(mut self, f: impl Fn(&Progress<'_>) + Send + Sync + 'static) -> Self {
+        self.progress = Some(Arc::new(f));
+        self
+    }
+
+    /// A flag that stops the run (with [`CoreError::Cancelled`]) when set.
+    pub fn cancel_flag(mut self, flag: Arc<AtomicBool>) -> Self {
+        self.cancel = Some(flag);
+        self
+    }
+
+    /// Loads the inputs and validates everything.
+    ///
+    /// # Errors
+    /// Missing images, masks or skeleton; unreadable files; an invalid configuration.
+    pub fn build(self) -> Result<Optimizer, CoreError> {
+        let inputs = match (self.inputs, &self.images) {
+            (Some(i), _) => i,
+            (None, Some(dir)) => {
+                let masks = self.masks.as_ref().ok_or_else(|| {
+                    CoreError::Input("masks are required (automatic DINO masks are not implemented yet)".into())
+                })?;
+                read_collection(dir, masks)?
+            }
+            (None, None) => return Err(CoreError::Input("no images given".into())),
+        };
+        let skeleton = match (self.skeleton, &self.skeleton_file) {
+            (Some(s), _) => s,
+            (None, Some(p)) => Skeleton::from_json_file(p)?,
+            (None, None) => {
+                return Err(CoreError::Input(
+                    "a skeleton is required (skeleton discovery is not implemented yet)".into(),
+                ));
+            }
+        };
+        let config = self.config.unwrap_or_default();
+        config.validate()?;
+        Ok(Optimizer {
+            inputs,
+            skeleton,
+            config,
+            seed: self.seed,
+            device: self.device.unwrap_or(Device::Cpu),
+            progress: self.progress,
+            cancel: self.cancel,
+        })
+    }
+}

@@ -1,0 +1,187 @@
+//! The run folder a reconstruction writes (see `docs/guide.md`): `run.toml`,
+//! `skeleton.json`, `report.json`, `renders/`.
+
+use std::path::Path;
+
+use artic3d_core::export::{glb_bytes, instance_camera, instance_mesh, rest_mesh, sample_vertex_colors, write_obj};
+use artic3d_core::{CoreError, ReconstructConfig, Reconstruction, SphereMesh, mask_iou, render_masks, render_part_labels};
+use serde::{Deserialize, Serialize};
+
+use crate::optimizer::Optimizer;
+
+/// Run-folder format version.
+pub const RUN_FORMAT_VERSION: u32 = 1;
+
+/// What `report.json` holds.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct RunReport {
+    /// Format version.
+    pub version: u32,
+    /// artic3d version that wrote it.
+    pub artic3d: String,
+    /// Wall-clock seconds of the whole run.
+    pub seconds: f64,
+    /// Image names, in instance order.
+    pub images: Vec<String>,
+    /// Hard-silhouette IoU per image against the given masks (working crop).
+    pub ious: Vec<f64>,
+    /// Mean IoU.
+    pub mean_iou: f64,
+    /// Initial azimuths (degrees).
+    pub initial_azimuth_deg: Vec<f64>,
+    /// Per-stage losses and timings.
+    pub stages: Vec<artic3d_core::StageReport>,
+}
+
+/// The resolved configuration as `run.toml` text (with the seed).
+///
+/// # Errors
+/// Serialisation errors.
+pub fn config_to_toml(config: &ReconstructConfig, seed: u64) -> Result<String, CoreError> {
+    #[derive(Serialize)]
+    struct RunToml<'a> {
+        seed: u64,
+        artic3d: &'a str,
+        #[serde(flatten)]
+        config: &'a ReconstructConfig,
+    }
+    toml::to_string_pretty(&RunToml { seed, artic3d: env!("CARGO_PKG_VERSION"), config })
+        .map_err(|e| CoreError::Format(format!("run.toml: {e}")))
+}
+
+/// Parses a configuration from TOML (unknown keys such as `seed` are ignored; missing ones
+/// take the `fast` defaults).
+///
+/// # Errors
+/// Malformed TOML.
+pub fn config_from_toml(text: &str) -> Result<ReconstructConfig, CoreError> {
+    toml::from_str(text).map_err(|e| CoreError::Format(format!("configuration TOML: {e}")))
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CoreError> {
+    let tmp = path.with_extension("tmp");
+    let io = |source| CoreError::Io { path: path.to_path_buf(), source };
+    std::fs::write(&tmp, bytes).map_err(io)?;
+    std::fs::rename(&tmp, path).map_err(io)
+}
+
+const PART_COLORS: [[f32; 3]; 8] = [
+    [0.90, 0.10, 0.10],
+    [0.10, 0.70, 0.20],
+    [0.15, 0.35, 0.95],
+    [0.95, 0.75, 0.10],
+    [0.75, 0.20, 0.85],
+    [0.10, 0.80, 0.85],
+    [0.95, 0.50, 0.15],
+    [0.55, 0.55, 0.55],
+];
+
+/// Writes the run folder and returns the report.
+///
+/// # Errors
+/// I/O and render errors.
+pub fn write(out: &Path, opt: &Optimizer, rec: &Reconstruction, seconds: f64) -> Result<RunReport, CoreError> {
+    let io = |p: &Path| {
+        let p = p.to_path_buf();
+        move |source| CoreError::Io { path: p, source }
+    };
+    std::fs::create_dir_all(out.join("renders")).map_err(io(out))?;
+    write_atomic(&out.join("run.toml"), config_to_toml(opt.config(), opt.seed())?.as_bytes())?;
+    opt.skeleton().write_json_file(out.join("skeleton.json"))?;
+    let model = &rec.model;
+    let n = model.num_instances();
+    let ids: Vec<usize> = (0..n).collect();
+    let size = rec.obs.size;
+    let level = opt.config().export_level;
+    let masks = render_masks(model, &ids, level, true, size)?;
+    let ious: Vec<f64> = masks.iter().zip(&rec.obs.mask_values).map(|(p, g)| mask_iou(p, g)).collect();
+    let labels = render_part_labels(model, &ids, level, true, size)?;
+    for (i, name) in rec.obs.names.iter().enumerate() {
+        let rgb = &rec.obs.rgb_values[i];
+        let mut img = image::RgbImage::new(size as u32, size as u32);
+        for (p, px) in img.pixels_mut().enumerate() {
+            let mut c = [rgb[p * 3], rgb[p * 3 + 1], rgb[p * 3 + 2]];
+            if let Some(part) = labels[i][p] {
+                let pc = PART_COLORS[part as usize % PART_COLORS.len()];
+                c = [0.5 * c[0] + 0.5 * pc[0], 0.5 * c[1] + 0.5 * pc[1], 0.5 * c[2] + 0.5 * pc[2]];
+            }
+            *px = image::Rgb(c.map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8));
+        }
+        let path = out.join("renders").join(format!("{name}_overlay.png"));
+        let tmp = path.with_extension("png.tmp");
+        img.save_with_format(&tmp, image::ImageFormat::Png)
+            .map_err(|e| CoreError::Image { path: path.clone(), message: e.to_string() })?;
+        std::fs::rename(&tmp, &path).map_err(io(&path))?;
+    }
+    write_meshes(out, rec, level)?;
+    let mean_iou = if ious.is_empty() { 0.0 } else { ious.iter().sum::<f64>() / ious.len() as f64 };
+    let report = RunReport {
+        version: RUN_FORMAT_VERSION,
+        artic3d: env!("CARGO_PKG_VERSION").into(),
+        seconds,
+        images: rec.obs.names.clone(),
+        ious,
+        mean_iou,
+        initial_azimuth_deg: rec.initial_azimuth.iter().map(|a| a.to_degrees()).collect(),
+        stages: rec.stages.clone(),
+    };
+    let json = serde_json::to_string_pretty(&report).map_err(|e| CoreError::Format(e.to_string()))?;
+    write_atomic(&out.join("report.json"), json.as_bytes())?;
+    Ok(report)
+}
+
+/// What `instances/NAME.json` holds besides the camera.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct InstanceRecord {
+    /// Image name.
+    pub name: String,
+    /// Input image width and height.
+    pub image_size: [u32; 2],
+    /// The instance camera in input-image pixels.
+    pub camera: artic3d_render::Camera,
+    /// The working crop.
+    pub crop: artic3d_core::Crop,
+    /// Global rotation (Euler ZXY, radians), translation and effective scale.
+    pub global_rot: [f32; 3],
+    /// Image-plane translation.
+    pub global_trans: [f32; 2],
+    /// Effective global scale.
+    pub global_scale: f32,
+    /// Bone rotation offsets from the rest pose (Euler YZX, radians), one row per bone.
+    pub bone_rot: Vec<[f32; 3]>,
+}
+
+fn write_meshes(out: &Path, rec: &Reconstruction, level: u32) -> Result<(), CoreError> {
+    let inst = out.join("instances");
+    std::fs::create_dir_all(&inst).map_err(|source| CoreError::Io { path: inst.clone(), source })?;
+    let model = &rec.model;
+    let generator = concat!("artic3d ", env!("CARGO_PKG_VERSION"));
+    write_atomic(&out.join("shared.glb"), &glb_bytes(&rest_mesh(model, level)?, generator)?)?;
+    let sphere = SphereMesh::icosphere(level);
+    let mirror: Vec<u32> = model.mirror_indices(&sphere)?.to_vec1::<u32>()?;
+    let rot = model.instances.global_rot.as_tensor().to_vec2::<f32>()?;
+    let tr = model.instances.global_trans.as_tensor().to_vec2::<f32>()?;
+    let sc = model.instances.global_scale.as_tensor().to_vec2::<f32>()?;
+    let br = model.instances.bone_rot.as_tensor().to_vec3::<f32>()?;
+    for (i, name) in rec.obs.names.iter().enumerate() {
+        let plain = instance_mesh(model, i, level, None)?;
+        let colors = sample_vertex_colors(&plain.positions, &mirror, &rec.obs.rgb_values[i], rec.obs.size);
+        let mesh = artic3d_core::export::ExportMesh { colors, ..plain };
+        write_atomic(&inst.join(format!("{name}.glb")), &glb_bytes(&mesh, generator)?)?;
+        write_obj(&mesh, &inst, name)?;
+        let crop = rec.obs.crops[i];
+        let record = InstanceRecord {
+            name: name.clone(),
+            image_size: [crop.width, crop.height],
+            camera: instance_camera(&crop),
+            crop,
+            global_rot: [rot[i][0], rot[i][1], rot[i][2]],
+            global_trans: [tr[i][0], tr[i][1]],
+            global_scale: 1.0 + 0.1 * sc[i][0],
+            bone_rot: br[i].iter().map(|b| [b[0], b[1], b[2]]).collect(),
+        };
+        let json = serde_json::to_string_pretty(&record).map_err(|e| CoreError::Format(e.to_string()))?;
+        write_atomic(&inst.join(format!("{name}.json")), json.as_bytes())?;
+    }
+    Ok(())
+}
