@@ -87,8 +87,9 @@ impl Default for StageConfig {
 }
 
 /// The initial-azimuth search used when the skeleton carries no azimuths for the images:
-/// every image starts from `candidates` evenly spaced azimuths, the global stage runs
-/// `iters` iterations on all of them at `size` pixels, and the best silhouette IoU wins.
+/// every image starts from `candidates` evenly spaced azimuths at each tilt of `tilts`,
+/// the global stage (plus a silhouette term of weight `sil`) runs `iters` iterations on
+/// all of them at `size` pixels, and the best hard-silhouette IoU wins.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct AzimuthSearch {
@@ -98,11 +99,15 @@ pub struct AzimuthSearch {
     pub iters: usize,
     /// Render side during the search.
     pub size: usize,
+    /// Initial tilts (radians, the global rotation's X angle) tried with every azimuth.
+    pub tilts: Vec<f64>,
+    /// Weight of the silhouette loss added to the global stage's during the search.
+    pub sil: f64,
 }
 
 impl Default for AzimuthSearch {
     fn default() -> Self {
-        Self { candidates: 8, iters: 40, size: 128 }
+        Self { candidates: 8, iters: 40, size: 128, tilts: vec![0.0, 0.4], sil: 0.1 }
     }
 }
 
@@ -129,6 +134,9 @@ pub struct ReconstructConfig {
     pub joint_stages: Vec<StageConfig>,
     /// Icosphere level of exported meshes.
     pub export_level: u32,
+    /// After the joint stage of this name, choose between each image's reading and its
+    /// depth-reversed twin by colour consistency (see `resolve_twins`); `None` disables it.
+    pub twin_check_after: Option<String>,
 }
 
 impl Default for ReconstructConfig {
@@ -227,9 +235,10 @@ impl ReconstructConfig {
             feature_grid: 64,
             init_scale: 1.1,
             reg_level: 5,
-            azimuth_search: AzimuthSearch { candidates: 8, iters: 50, size: 128 },
+            azimuth_search: AzimuthSearch { iters: 50, ..AzimuthSearch::default() },
             joint_stages: joint_schedule(1.0),
             export_level: 4,
+            twin_check_after: Some("B3".into()),
         }
     }
 
@@ -246,6 +255,7 @@ impl ReconstructConfig {
             azimuth_search: AzimuthSearch::default(),
             joint_stages: joint_schedule(0.4),
             export_level: 3,
+            twin_check_after: Some("B3".into()),
         }
     }
 

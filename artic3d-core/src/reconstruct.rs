@@ -9,9 +9,10 @@ use rand_chacha::ChaCha8Rng;
 use crate::config::ReconstructConfig;
 use crate::data::{InputImage, Observations};
 use crate::error::{CoreError, Result};
-use crate::metrics::mask_iou;
 use crate::model::{ArticulatedModel, part_faces, sphere_tensor, to_screen};
 use crate::optimize::{Batch, Hooks, StageReport, run_stage};
+use crate::search::search_initial_pose;
+use crate::twins::resolve_twins;
 use crate::sphere::SphereMesh;
 
 /// The result of [`reconstruct`]: the optimised model, the observations it was fitted to,
@@ -26,6 +27,8 @@ pub struct Reconstruction {
     pub stages: Vec<StageReport>,
     /// The initial azimuth (radians) chosen for each image.
     pub initial_azimuth: Vec<f64>,
+    /// Which images the twin check flipped to their depth-reversed reading.
+    pub twin_flips: Vec<bool>,
 }
 
 fn hard_fragments(
@@ -78,55 +81,6 @@ pub fn render_part_labels(
         .collect())
 }
 
-/// Chooses each image's initial azimuth: every candidate runs the global stage, the best
-/// hard-silhouette IoU wins. Returns the azimuths and the search's stage report.
-fn search_azimuth(
-    inputs: &[InputImage],
-    skeleton: &Skeleton,
-    cfg: &ReconstructConfig,
-    seed: u64,
-    device: &Device,
-    hooks: Hooks<'_>,
-) -> Result<(Vec<f64>, Vec<[f32; 6]>, StageReport)> {
-    let s = &cfg.azimuth_search;
-    let n = inputs.len();
-    let c = s.candidates;
-    let obs = Observations::new(inputs, s.size, cfg.crop_margin, cfg.feature_grid, device)?;
-    let az: Vec<f64> = (0..n * c).map(|i| (i % c) as f64 * std::f64::consts::TAU / c as f64).collect();
-    let mut model = ArticulatedModel::new(skeleton, n * c, &az, cfg.init_scale, seed, device)?;
-    let mut stage = cfg.joint_stages.first().cloned().ok_or_else(|| CoreError::Config("no joint stages".into()))?;
-    stage.iters = s.iters;
-    stage.name = "azimuth search".into();
-    let ids: Vec<usize> = (0..n * c).collect();
-    let batch = Batch {
-        ids: ids.clone(),
-        images: ids.iter().map(|i| i / c).collect(),
-        obs: &obs,
-        faces_per_pixel: cfg.faces_per_pixel.min(8),
-        reg_level: cfg.reg_level,
-    };
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
-    let report = run_stage(&mut model, &stage, &batch, &mut rng, hooks)?;
-    let masks = render_masks(&model, &ids, stage.mesh_level, false, s.size)?;
-    let rot = model.instances.global_rot.as_tensor().to_vec2::<f32>()?;
-    let tr = model.instances.global_trans.as_tensor().to_vec2::<f32>()?;
-    let sc = model.instances.global_scale.as_tensor().to_vec2::<f32>()?;
-    let mut best_az = Vec::with_capacity(n);
-    let mut best_params = Vec::with_capacity(n);
-    for i in 0..n {
-        let (mut best, mut best_iou) = (i * c, -1.0);
-        for k in i * c..(i + 1) * c {
-            let iou = mask_iou(&masks[k], &obs.mask_values[i]);
-            if iou > best_iou {
-                (best, best_iou) = (k, iou);
-            }
-        }
-        best_az.push(az[best]);
-        best_params.push([rot[best][0], rot[best][1], rot[best][2], tr[best][0], tr[best][1], sc[best][0]]);
-    }
-    Ok((best_az, best_params, report))
-}
-
 /// Runs the joint stages on a collection: photos + masks + skeleton → a posed, shaped
 /// articulated model for every image.
 ///
@@ -148,34 +102,34 @@ pub fn reconstruct(
     let n = inputs.len();
     let obs = Observations::new(inputs, cfg.size, cfg.crop_margin, cfg.feature_grid, device)?;
     let mut stages = Vec::new();
-    let (azimuth, params) = if skeleton.azimuth.len() == n {
+    let (azimuth, found) = if skeleton.azimuth.len() == n {
         (skeleton.azimuth.clone(), None)
     } else if cfg.azimuth_search.candidates > 0 {
-        let (a, p, r) = search_azimuth(inputs, skeleton, cfg, seed, device, hooks)?;
-        stages.push(r);
-        (a, Some(p))
+        let found = search_initial_pose(inputs, skeleton, cfg, seed, device, hooks)?;
+        stages.extend(found.reports.iter().cloned());
+        (found.azimuth.clone(), Some(found))
     } else {
         (vec![0.0; n], None)
     };
     let mut model = ArticulatedModel::new(skeleton, n, &azimuth, cfg.init_scale, seed, device)?;
-    if let Some(p) = params {
-        let rot: Vec<f32> = p.iter().flat_map(|q| [q[0], q[1], q[2]]).collect();
-        let tr: Vec<f32> = p.iter().flat_map(|q| [q[3], q[4]]).collect();
-        let sc: Vec<f32> = p.iter().map(|q| q[5]).collect();
-        model.instances.global_rot.set(&Tensor::from_vec(rot, (n, 3), device)?)?;
-        model.instances.global_trans.set(&Tensor::from_vec(tr, (n, 2), device)?)?;
-        model.instances.global_scale.set(&Tensor::from_vec(sc, (n, 1), device)?)?;
+    if let Some(f) = found {
+        f.params.copy_into(&model.instances)?;
     }
     let ids: Vec<usize> = (0..n).collect();
     let batch =
         Batch { ids: ids.clone(), images: ids, obs: &obs, faces_per_pixel: cfg.faces_per_pixel, reg_level: cfg.reg_level };
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let skip_global = stages.len() == 1;
+    let searched = !stages.is_empty();
+    let mut twin_flips = vec![false; n];
     for (si, stage) in cfg.joint_stages.iter().enumerate() {
-        if si == 0 && skip_global && stage.iters <= cfg.azimuth_search.iters {
+        // The search has run the global stage on the chosen hypotheses already.
+        if si == 0 && searched && stage.iters <= cfg.azimuth_search.iters {
             continue;
         }
         stages.push(run_stage(&mut model, stage, &batch, &mut rng, hooks)?);
+        if cfg.twin_check_after.as_deref() == Some(stage.name.as_str()) {
+            twin_flips = resolve_twins(&mut model, &obs, stage.mesh_level.max(3), stage.deform, seed)?;
+        }
     }
-    Ok(Reconstruction { model, obs, stages, initial_azimuth: azimuth })
+    Ok(Reconstruction { model, obs, stages, initial_azimuth: azimuth, twin_flips })
 }

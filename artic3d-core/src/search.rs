@@ -1,0 +1,147 @@
+//! Initial camera search for collections without initial azimuths (deliberate addition: the
+//! reference takes them from DINO part-cluster statistics, which need features we may not
+//! have).
+//!
+//! 1. Coarse: every image starts from `candidates` azimuths × `tilts`; the global stage plus
+//!    a silhouette term runs on all of them at low resolution; the best hard-silhouette IoU
+//!    per image wins.
+//! 2. Head/tail check: silhouettes of an elongated animal also fit with head and tail
+//!    swapped (azimuth + 180°), so the winner and its swapped twin both run a short pose
+//!    stage (bone rotations free); the better IoU wins.
+
+use artic3d_skeleton::Skeleton;
+use candle_core::{Device, Tensor};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::config::{ReconstructConfig, Variable};
+use crate::data::{InputImage, Observations};
+use crate::error::{CoreError, Result};
+use crate::metrics::mask_iou;
+use crate::model::{ArticulatedModel, InstanceParams};
+use crate::optimize::{Batch, Hooks, StageReport, run_stage};
+use crate::reconstruct::render_masks;
+
+/// Per-instance parameter values (plain arrays), as the search hands them on.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct ParamValues {
+    rot: Vec<Vec<f32>>,
+    trans: Vec<Vec<f32>>,
+    scale: Vec<Vec<f32>>,
+    bone: Vec<Vec<Vec<f32>>>,
+}
+
+impl ParamValues {
+    fn read(p: &InstanceParams) -> Result<Self> {
+        Ok(Self {
+            rot: p.global_rot.as_tensor().to_vec2()?,
+            trans: p.global_trans.as_tensor().to_vec2()?,
+            scale: p.global_scale.as_tensor().to_vec2()?,
+            bone: p.bone_rot.as_tensor().to_vec3()?,
+        })
+    }
+
+    fn select(&self, ids: &[usize]) -> Self {
+        Self {
+            rot: ids.iter().map(|&i| self.rot[i].clone()).collect(),
+            trans: ids.iter().map(|&i| self.trans[i].clone()).collect(),
+            scale: ids.iter().map(|&i| self.scale[i].clone()).collect(),
+            bone: ids.iter().map(|&i| self.bone[i].clone()).collect(),
+        }
+    }
+
+    pub(crate) fn copy_into(&self, p: &InstanceParams) -> Result<()> {
+        let dev = p.global_rot.as_tensor().device().clone();
+        p.global_rot.set(&Tensor::new(self.rot.clone(), &dev)?)?;
+        p.global_trans.set(&Tensor::new(self.trans.clone(), &dev)?)?;
+        p.global_scale.set(&Tensor::new(self.scale.clone(), &dev)?)?;
+        p.bone_rot.set(&Tensor::new(self.bone.clone(), &dev)?)?;
+        Ok(())
+    }
+}
+
+/// What the search found.
+pub(crate) struct SearchResult {
+    pub azimuth: Vec<f64>,
+    pub params: ParamValues,
+    pub reports: Vec<StageReport>,
+}
+
+fn best_per_image(masks: &[Vec<f32>], obs: &Observations, n: usize, per: usize) -> Vec<(usize, f64)> {
+    (0..n)
+        .map(|i| {
+            (i * per..(i + 1) * per)
+                .map(|k| (k, mask_iou(&masks[k], &obs.mask_values[i])))
+                .fold((i * per, -1.0), |b, c| if c.1 > b.1 { c } else { b })
+        })
+        .collect()
+}
+
+pub(crate) fn search_initial_pose(
+    inputs: &[InputImage],
+    skeleton: &Skeleton,
+    cfg: &ReconstructConfig,
+    seed: u64,
+    device: &Device,
+    hooks: Hooks<'_>,
+) -> Result<SearchResult> {
+    let s = &cfg.azimuth_search;
+    let n = inputs.len();
+    let tilts = if s.tilts.is_empty() { vec![0.0] } else { s.tilts.clone() };
+    let c = s.candidates * tilts.len();
+    let obs = Observations::new(inputs, s.size, cfg.crop_margin, cfg.feature_grid, device)?;
+    let az: Vec<f64> =
+        (0..n * c).map(|i| (i % s.candidates) as f64 * std::f64::consts::TAU / s.candidates as f64).collect();
+    let mut model = ArticulatedModel::new(skeleton, n * c, &az, cfg.init_scale, seed, device)?;
+    let mut start = ParamValues::read(&model.instances)?;
+    for (i, r) in start.rot.iter_mut().enumerate() {
+        r[1] = tilts[(i % c) / s.candidates] as f32;
+    }
+    start.copy_into(&model.instances)?;
+    let mut coarse = cfg.joint_stages.first().cloned().ok_or_else(|| CoreError::Config("no joint stages".into()))?;
+    coarse.iters = s.iters;
+    coarse.name = "search".into();
+    coarse.weights.sil = s.sil;
+    let ids: Vec<usize> = (0..n * c).collect();
+    let k = cfg.faces_per_pixel.min(8);
+    let batch = Batch { ids: ids.clone(), images: ids.iter().map(|i| i / c).collect(), obs: &obs, faces_per_pixel: k, reg_level: cfg.reg_level };
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
+    let mut reports = vec![run_stage(&mut model, &coarse, &batch, &mut rng, hooks)?];
+    let masks = render_masks(&model, &ids, coarse.mesh_level, false, s.size)?;
+    let best = best_per_image(&masks, &obs, n, c);
+    let values = ParamValues::read(&model.instances)?;
+    // Head/tail check: each winner and its azimuth + 180° twin.
+    let chosen: Vec<usize> = best.iter().flat_map(|&(b, _)| [b, b]).collect();
+    let mut pair = values.select(&chosen);
+    for h in pair.rot.iter_mut().skip(1).step_by(2) {
+        h[2] += std::f32::consts::PI;
+        h[1] = -h[1];
+    }
+    let mut model2 = ArticulatedModel::new(skeleton, 2 * n, &vec![0.0; 2 * n], cfg.init_scale, seed, device)?;
+    pair.copy_into(&model2.instances)?;
+    let mut refine = cfg.joint_stages.get(1).cloned().unwrap_or_else(|| coarse.clone());
+    refine.name = "search (head/tail)".into();
+    refine.iters = s.iters;
+    refine.level = 3;
+    refine.vars = vec![Variable::GlobalPose, Variable::BoneRot];
+    refine.weights.sil = s.sil;
+    let ids2: Vec<usize> = (0..2 * n).collect();
+    let batch2 = Batch { ids: ids2.clone(), images: ids2.iter().map(|i| i / 2).collect(), obs: &obs, faces_per_pixel: k, reg_level: cfg.reg_level };
+    reports.push(run_stage(&mut model2, &refine, &batch2, &mut rng, hooks)?);
+    let masks2 = render_masks(&model2, &ids2, refine.mesh_level, false, s.size)?;
+    let best2 = best_per_image(&masks2, &obs, n, 2);
+    let mut v2 = ParamValues::read(&model2.instances)?;
+    // The pose stage re-centred model2's rest pose; hand on absolute bone angles.
+    let rest = model2.bone_rot_rest.to_vec2::<f32>()?;
+    for inst in &mut v2.bone {
+        for (b, r) in inst.iter_mut().zip(&rest) {
+            for (x, y) in b.iter_mut().zip(r) {
+                *x += y;
+            }
+        }
+    }
+    let winners: Vec<usize> = best2.iter().map(|b| b.0).collect();
+    let params = v2.select(&winners);
+    let azimuth = params.rot.iter().map(|r| f64::from(r[2])).collect();
+    Ok(SearchResult { azimuth, params, reports })
+}
