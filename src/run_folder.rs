@@ -29,8 +29,6 @@ pub struct RunReport {
     pub mean_iou: f64,
     /// Initial azimuths (degrees).
     pub initial_azimuth_deg: Vec<f64>,
-    /// Images flipped to their depth-reversed twin by the colour-consistency check.
-    pub twin_flips: Vec<String>,
     /// Per-stage losses and timings.
     pub stages: Vec<artic3d_core::StageReport>,
 }
@@ -125,7 +123,6 @@ pub fn write(out: &Path, opt: &Optimizer, rec: &Reconstruction, seconds: f64) ->
         ious,
         mean_iou,
         initial_azimuth_deg: rec.initial_azimuth.iter().map(|a| a.to_degrees()).collect(),
-        twin_flips: rec.obs.names.iter().zip(&rec.twin_flips).filter(|(_, f)| **f).map(|(n, _)| n.clone()).collect(),
         stages: rec.stages.clone(),
     };
     let json = serde_json::to_string_pretty(&report).map_err(|e| CoreError::Format(e.to_string()))?;

@@ -134,9 +134,6 @@ pub struct ReconstructConfig {
     pub joint_stages: Vec<StageConfig>,
     /// Icosphere level of exported meshes.
     pub export_level: u32,
-    /// After the joint stage of this name, choose between each image's reading and its
-    /// depth-reversed twin by colour consistency (see `resolve_twins`); `None` disables it.
-    pub twin_check_after: Option<String>,
 }
 
 impl Default for ReconstructConfig {
@@ -238,7 +235,6 @@ impl ReconstructConfig {
             azimuth_search: AzimuthSearch { iters: 50, ..AzimuthSearch::default() },
             joint_stages: joint_schedule(1.0),
             export_level: 4,
-            twin_check_after: Some("B3".into()),
         }
     }
 
@@ -255,7 +251,6 @@ impl ReconstructConfig {
             azimuth_search: AzimuthSearch::default(),
             joint_stages: joint_schedule(0.4),
             export_level: 3,
-            twin_check_after: Some("B3".into()),
         }
     }
 

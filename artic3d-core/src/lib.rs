@@ -14,7 +14,6 @@ mod optimize;
 mod metrics;
 mod reconstruct;
 mod search;
-mod twins;
 pub mod export;
 pub mod eval;
 mod mirror;
@@ -33,4 +32,3 @@ pub use data::{Crop, InputImage, MIN_IMAGE_SIDE, Observations, downsample_mask, 
 pub use optimize::{Batch, Hooks, Progress, StageReport, recentre_rest_pose, run_stage};
 pub use metrics::mask_iou;
 pub use reconstruct::{Reconstruction, reconstruct, render_masks, render_part_labels};
-pub use twins::resolve_twins;

@@ -12,7 +12,6 @@ use crate::error::{CoreError, Result};
 use crate::model::{ArticulatedModel, part_faces, sphere_tensor, to_screen};
 use crate::optimize::{Batch, Hooks, StageReport, run_stage};
 use crate::search::search_initial_pose;
-use crate::twins::resolve_twins;
 use crate::sphere::SphereMesh;
 
 /// The result of [`reconstruct`]: the optimised model, the observations it was fitted to,
@@ -27,8 +26,6 @@ pub struct Reconstruction {
     pub stages: Vec<StageReport>,
     /// The initial azimuth (radians) chosen for each image.
     pub initial_azimuth: Vec<f64>,
-    /// Which images the twin check flipped to their depth-reversed reading.
-    pub twin_flips: Vec<bool>,
 }
 
 fn hard_fragments(
@@ -120,16 +117,12 @@ pub fn reconstruct(
         Batch { ids: ids.clone(), images: ids, obs: &obs, faces_per_pixel: cfg.faces_per_pixel, reg_level: cfg.reg_level };
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let searched = !stages.is_empty();
-    let mut twin_flips = vec![false; n];
     for (si, stage) in cfg.joint_stages.iter().enumerate() {
         // The search has run the global stage on the chosen hypotheses already.
         if si == 0 && searched && stage.iters <= cfg.azimuth_search.iters {
             continue;
         }
         stages.push(run_stage(&mut model, stage, &batch, &mut rng, hooks)?);
-        if cfg.twin_check_after.as_deref() == Some(stage.name.as_str()) {
-            twin_flips = resolve_twins(&mut model, &obs, stage.mesh_level.max(3), stage.deform, seed)?;
-        }
     }
-    Ok(Reconstruction { model, obs, stages, initial_azimuth: azimuth, twin_flips })
+    Ok(Reconstruction { model, obs, stages, initial_azimuth: azimuth })
 }
