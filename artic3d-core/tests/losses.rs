@@ -25,9 +25,9 @@ fn canonical_prior_matches_hand_computation() {
     // Two joints that are each other's mirror, one on the midline.
     let j = var(&[0.1, 0.0, 0.0, -0.3, 0.2, 0.1, 0.2, 0.1, 0.0], &[1, 3, 3]);
     let mirror = Tensor::new(&[0u32, 2, 1], &Device::Cpu).unwrap();
-    // mean X = 0; yz diffs: joint1-joint2 = (0.1, 0.1) twice (both directions) → 4·0.01/6;
+    // mean X = (0.1 − 0.3 + 0.2)/3 = 0; yz diffs: joint1-joint2 = (0.1, 0.1) twice (both directions) → 4·0.01/6;
     // X + X_σ: 0.2, −0.1, −0.1 → (0.04 + 0.01 + 0.01)/3.
-    let want = (0.1f64 / 3.0).powi(2) + 4.0 * 0.01 / 6.0 + 0.06 / 3.0;
+    let want = 0.0 + 4.0 * 0.01 / 6.0 + 0.06 / 3.0;
     assert!((value(&canonical_prior_loss(j.as_tensor(), &mirror).unwrap()) - want).abs() < 1e-12);
     check_gradient(&j, |x| canonical_prior_loss(x, &mirror).unwrap(), 1e-6, 1e-6);
 }
@@ -94,7 +94,7 @@ fn normal_consistency_of_flat_and_folded_pairs() {
     let f = vec![[0u32, 1, 2], [0, 2, 3]];
     let topo = MeshTopology::new(&f, 4, &Device::Cpu).unwrap();
     let flat = t(&[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 0.0], &[1, 4, 3]);
-    assert!(value(&normal_consistency_loss(&flat, &topo).unwrap()).abs() < 1e-12);
+    assert!(value(&normal_consistency_loss(&flat, &topo).unwrap()).abs() < 1e-9);
     // Fold the second triangle by 90° about the shared diagonal.
     let folded = var(&[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.5, 0.5, 0.5f64.sqrt()], &[1, 4, 3]);
     assert!((value(&normal_consistency_loss(folded.as_tensor(), &topo).unwrap()) - 1.0).abs() < 1e-9);

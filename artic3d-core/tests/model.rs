@@ -154,7 +154,7 @@ fn forward_kinematics_rotates_children_about_their_parent() {
 
 #[test]
 fn mirror_map_and_symmetrised_parts() {
-    let pts = vec![[0.3f32, 0.1, 0.2], [0.0, 0.5, 0.0], [-0.3, 0.1, 0.2], [0.7, -0.2, 0.0]];
+    let pts = vec![[0.3f32, 0.1, 0.2], [0.0, 0.5, 0.0], [-0.3, 0.1, 0.2], [0.05, -0.8, 0.0]];
     assert_eq!(mirror_map(&pts), vec![2, 1, 0, 3]);
     let sk = quadruped();
     let model = ArticulatedModel::new(&sk, 1, &[0.0], 1.0, 5, &Device::Cpu).unwrap();

@@ -86,7 +86,7 @@ fn cross(a: &Tensor, b: &Tensor) -> Result<Tensor> {
 pub fn laplacian_loss(verts: &Tensor, topo: &MeshTopology) -> Result<Tensor> {
     let neighbours = verts.index_select(&topo.edge_src, 1)?;
     let sum = verts.zeros_like()?.index_add(&topo.edge_dst, &neighbours, 1)?;
-    let lap = (sum.broadcast_mul(&topo.inv_degree)? - verts)?;
+    let lap = (sum.broadcast_mul(&topo.inv_degree.to_dtype(verts.dtype())?)? - verts)?;
     let norm = (lap.sqr()?.sum(D::Minus1)? + 1e-12)?.sqrt()?;
     let _ = topo.num_verts;
     Ok(norm.mean_all()?)

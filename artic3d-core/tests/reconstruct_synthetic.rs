@@ -1,0 +1,148 @@
+//! End to end on a synthetic articulated animal: render silhouettes of a posed model, fit a
+//! fresh model to them, and check that silhouettes and limb poses are recovered.
+
+use artic3d_core::{
+    ArticulatedModel, InputImage, LossWeights, ReconstructConfig, StageConfig, Variable, mask_iou, reconstruct, render_masks,
+};
+use artic3d_skeleton::Skeleton;
+use candle_core::{Device, Tensor};
+
+fn quadruped(azimuth: Vec<f64>) -> Skeleton {
+    let mut s = Skeleton::new(
+        vec![
+            [0.0, 0.0, 0.0],
+            [0.0, 0.05, 0.2],
+            [0.0, 0.12, 0.32],
+            [-0.06, -0.25, 0.15],
+            [0.06, -0.25, 0.15],
+            [-0.06, -0.25, -0.15],
+            [0.06, -0.25, -0.15],
+            [0.0, 0.08, -0.35],
+        ],
+        vec![0, 0, 1, 0, 0, 0, 0, 0],
+        vec![0, 1, 2, 2, 3, 3, 4],
+        vec![0.45, 0.35, 0.15, 0.15, 0.15, 0.15, 0.12],
+        vec![1.3, 1.5, 1.2, 1.2, 1.2, 1.2, 1.1],
+    )
+    .unwrap();
+    s.azimuth = azimuth;
+    s
+}
+
+/// GT bone offsets (Euler YZX): the front legs swing (both the same way, so that the left and
+/// right legs cannot trade places in a silhouette), the hind legs the other way, the tail lifts.
+fn gt_pose(n: usize, nb: usize) -> Vec<f32> {
+    let mut v = vec![0f32; n * nb * 3];
+    for i in 0..n {
+        let s = [0.6f32, -0.5, 0.3][i % 3];
+        v[(i * nb + 2) * 3 + 2] = s; // bone 2 (left front leg), X angle
+        v[(i * nb + 3) * 3 + 2] = s; // bone 3 (right front leg)
+        v[(i * nb + 4) * 3 + 2] = -0.5 * s; // hind legs
+        v[(i * nb + 5) * 3 + 2] = -0.5 * s;
+        v[(i * nb + 6) * 3 + 2] = 0.5; // tail
+    }
+    v
+}
+
+fn bone_dirs(model: &ArticulatedModel, theta: &Tensor) -> Vec<Vec<[f32; 3]>> {
+    let (j, _) = model.kinematics(theta).unwrap();
+    let j = j.to_vec3::<f32>().unwrap();
+    j.iter()
+        .map(|jj| {
+            (0..model.num_parts())
+                .map(|b| {
+                    let (p, c) = model.skeleton.bone_joints(b);
+                    let d: Vec<f32> = (0..3).map(|k| jj[c][k] - jj[p][k]).collect();
+                    let n = d.iter().map(|x| x * x).sum::<f32>().sqrt();
+                    [d[0] / n, d[1] / n, d[2] / n]
+                })
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn fits_silhouettes_and_recovers_limb_poses() {
+    let dev = Device::Cpu;
+    let n = 3;
+    let size = 128;
+    let az = vec![1.3, 1.7, 1.9];
+    let sk = quadruped(az.clone());
+    let nb = sk.num_bones();
+    // Ground truth: posed, tilted, slightly scaled.
+    let gt = ArticulatedModel::new(&sk, n, &az, 1.0, 1, &dev).unwrap();
+    gt.instances.bone_rot.set(&Tensor::from_vec(gt_pose(n, nb), (n, nb, 3), &dev).unwrap()).unwrap();
+    gt.instances.global_rot.set(&Tensor::new(&[[0.05f32, 0.2, 1.3], [0.0, 0.1, 1.7], [-0.05, 0.25, 1.9]], &dev).unwrap()).unwrap();
+    let ids: Vec<usize> = (0..n).collect();
+    let masks = render_masks(&gt, &ids, 2, false, size).unwrap();
+    let inputs: Vec<InputImage> = masks
+        .iter()
+        .enumerate()
+        .map(|(i, m)| InputImage {
+            name: format!("{i:04}"),
+            rgb: m.iter().flat_map(|&v| [v * 0.8, v * 0.5, v * 0.2]).collect(),
+            mask: m.clone(),
+            width: size as u32,
+            height: size as u32,
+        })
+        .collect();
+    let mut w = LossWeights { feat: 1.0, sil: 0.3, can_prior: 0.1, global_prior: 0.01, pose_prior: 0.01, ..Default::default() };
+    let mut stages = vec![StageConfig {
+        name: "G".into(),
+        vars: vec![Variable::GlobalPose],
+        iters: 40,
+        lr: 0.05,
+        weights: LossWeights { feat: 0.5, sil: 0.3, global_prior: 0.5, ..Default::default() },
+        ..Default::default()
+    }];
+    stages.push(StageConfig {
+        name: "P".into(),
+        vars: vec![Variable::GlobalPose, Variable::BoneRot],
+        iters: 200,
+        lr: 0.03,
+        level: 3,
+        weights: w.clone(),
+        ..Default::default()
+    });
+    w.pose_prior = 0.001;
+    stages.push(StageConfig {
+        name: "B".into(),
+        vars: vec![Variable::GlobalPose, Variable::BoneRot, Variable::PartCodes],
+        iters: 200,
+        lr: 0.01,
+        level: 3,
+        weights: w,
+        ..Default::default()
+    });
+    stages.push(StageConfig {
+        name: "sharpen".into(),
+        vars: vec![Variable::GlobalPose, Variable::BoneRot, Variable::PartCodes],
+        iters: 100,
+        lr: 0.005,
+        level: 3,
+        sigma: 1e-5,
+        weights: LossWeights { sil: 1.0, can_prior: 0.1, pose_prior: 0.001, ..Default::default() },
+        ..Default::default()
+    });
+    let cfg = ReconstructConfig { size, faces_per_pixel: 8, feature_grid: 32, joint_stages: stages, ..ReconstructConfig::fast() };
+    let rec = reconstruct(&inputs, &sk, &cfg, 0, &dev, Default::default()).unwrap();
+    let fit = render_masks(&rec.model, &ids, 2, false, size).unwrap();
+    let ious: Vec<f64> = (0..n).map(|i| mask_iou(&fit[i], &rec.obs.mask_values[i])).collect();
+    eprintln!("IoU per image: {ious:.3?}");
+    // Limb poses: bone directions in the canonical frame, fitted vs true.
+    let theta_fit =
+        rec.model.instances.bone_rot.as_tensor().broadcast_add(&rec.model.bone_rot_rest.unsqueeze(0).unwrap()).unwrap();
+    let theta_gt = Tensor::from_vec(gt_pose(n, nb), (n, nb, 3), &dev).unwrap();
+    let (a, b) = (bone_dirs(&rec.model, &theta_fit), bone_dirs(&gt, &theta_gt));
+    let mut errors = Vec::new();
+    for i in 0..n {
+        for bone in [2, 3] {
+            let cos: f32 = (0..3).map(|k| a[i][bone][k] * b[i][bone][k]).sum();
+            let deg = cos.clamp(-1.0, 1.0).acos().to_degrees();
+            errors.push(deg);
+        }
+    }
+    eprintln!("front-leg direction errors (degrees): {errors:.1?}");
+    assert!(ious.iter().all(|&v| v >= 0.9), "IoU below 0.9: {ious:?}");
+    assert!(errors.iter().all(|&e| e < 15.0), "limb direction errors: {errors:?}");
+}
