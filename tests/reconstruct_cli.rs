@@ -1,0 +1,167 @@
+//! `artic3d reconstruct` end to end on a few bundled demo images with a tiny configuration:
+//! the run folder's files, GLBs that load (and pass the Khronos validator when
+//! `ARTIC3D_GLTF_VALIDATOR` names its `validate.js` wrapper), a rig that reproduces the
+//! exported pose, and clear errors on bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_artic3d"))
+}
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("artic3d-rec-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Copies the first `n` demo images and masks into `dir/images`, `dir/masks`.
+fn demo_subset(dir: &Path, n: usize) {
+    let src = root().join("examples/data/fox");
+    for sub in ["images", "masks"] {
+        std::fs::create_dir_all(dir.join(sub)).unwrap();
+        for i in 0..n {
+            let f = format!("{i:04}.png");
+            std::fs::copy(src.join(sub).join(&f), dir.join(sub).join(&f)).unwrap();
+        }
+    }
+}
+
+/// A configuration small enough for a test: 64 px, a handful of iterations per stage.
+fn tiny_config(dir: &Path) -> PathBuf {
+    let mut cfg = artic3d::ReconstructConfig::fast();
+    cfg.size = 64;
+    cfg.faces_per_pixel = 4;
+    cfg.feature_grid = 16;
+    cfg.reg_level = 2;
+    cfg.export_level = 2;
+    cfg.azimuth_search.candidates = 4;
+    cfg.azimuth_search.tilts = vec![0.0];
+    cfg.azimuth_search.iters = 3;
+    cfg.azimuth_search.size = 32;
+    for s in &mut cfg.joint_stages {
+        s.iters = 2;
+    }
+    let path = dir.join("tiny.toml");
+    std::fs::write(&path, artic3d::run_folder::config_to_toml(&cfg, 0).unwrap()).unwrap();
+    path
+}
+
+fn reconstruct(dir: &Path, extra: &[&str]) -> std::process::Output {
+    let mut cmd = bin();
+    cmd.arg("reconstruct")
+        .arg("--images")
+        .arg(dir.join("images"))
+        .arg("--masks")
+        .arg(dir.join("masks"))
+        .arg("--skeleton")
+        .arg(root().join("examples/data/fox/skeleton.json"))
+        .arg("--out")
+        .arg(dir.join("run"))
+        .arg("--quiet")
+        .args(extra);
+    cmd.output().unwrap()
+}
+
+#[test]
+fn writes_a_complete_run_folder() {
+    let dir = scratch("full");
+    demo_subset(&dir, 3);
+    let cfg = tiny_config(&dir);
+    let out = reconstruct(&dir, &["--config", cfg.to_str().unwrap(), "--seed", "3"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let run = dir.join("run");
+    for f in ["run.toml", "skeleton.json", "report.json", "shared.glb"] {
+        assert!(run.join(f).is_file(), "missing {f}");
+    }
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["images"].as_array().unwrap().len(), 3);
+    assert!(report["stages"].as_array().unwrap().len() >= 9);
+    let mut glbs = vec![run.join("shared.glb")];
+    let mut counts = Vec::new();
+    for i in 0..3 {
+        let name = format!("{i:04}");
+        for ext in ["glb", "json", "obj", "mtl", "png"] {
+            assert!(run.join("instances").join(format!("{name}.{ext}")).is_file(), "missing {name}.{ext}");
+        }
+        assert!(run.join("renders").join(format!("{name}_overlay.png")).is_file());
+        let glb = run.join("instances").join(format!("{name}.glb"));
+        let doc = gltf::Gltf::open(&glb).unwrap();
+        let skin = doc.skins().next().expect("a skin");
+        let sk = artic3d::skeleton::Skeleton::from_json_file(run.join("skeleton.json")).unwrap();
+        assert_eq!(skin.joints().count(), sk.num_joints());
+        // The skinned mesh at the exported pose reproduces the stored positions, and every
+        // instance shares one vertex order.
+        let asset = artic3d::render::asset::Asset::load(&glb).unwrap();
+        let posed = asset.pose(None, 0.0);
+        let worst = posed.iter().zip(&asset.positions).map(|(a, b)| (*a - *b).length()).fold(0f32, f32::max);
+        assert!(worst < 1e-4, "skinning moves vertices by {worst}");
+        counts.push(asset.positions.len());
+        glbs.push(glb);
+    }
+    assert!(counts.windows(2).all(|w| w[0] == w[1]));
+    // The resolved configuration round-trips: the run can be repeated from its run.toml.
+    let text = std::fs::read_to_string(run.join("run.toml")).unwrap();
+    let cfg2 = artic3d::run_folder::config_from_toml(&text).unwrap();
+    assert_eq!(cfg2.size, 64);
+    if let Some(validator) = std::env::var_os("ARTIC3D_GLTF_VALIDATOR") {
+        let out = Command::new("node").arg(validator).args(&glbs).output().unwrap();
+        assert!(out.status.success(), "glTF-Validator: {}", String::from_utf8_lossy(&out.stdout));
+    } else {
+        eprintln!("SKIPPED the Khronos glTF-Validator check: set ARTIC3D_GLTF_VALIDATOR (.ci/run does)");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_input_gets_clear_errors() {
+    let dir = scratch("bad");
+    demo_subset(&dir, 2);
+    let cfg = tiny_config(&dir);
+    let cfg = cfg.to_str().unwrap();
+    // No skeleton.
+    let out = bin()
+        .args(["reconstruct", "--images"])
+        .arg(dir.join("images"))
+        .arg("--masks")
+        .arg(dir.join("masks"))
+        .arg("--out")
+        .arg(dir.join("run"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--skeleton is required"));
+    // A missing mask.
+    std::fs::remove_file(dir.join("masks/0001.png")).unwrap();
+    let out = reconstruct(&dir, &["--config", cfg]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no mask for image 0001"), "{}", String::from_utf8_lossy(&out.stderr));
+    // A mask of the wrong size.
+    image::GrayImage::new(20, 30).save(dir.join("masks/0001.png")).unwrap();
+    let out = reconstruct(&dir, &["--config", cfg]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("mask is 20×30"), "{}", String::from_utf8_lossy(&out.stderr));
+    // An empty mask.
+    image::GrayImage::new(256, 256).save(dir.join("masks/0001.png")).unwrap();
+    let out = reconstruct(&dir, &["--config", cfg]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("the mask is empty"));
+    // A tiny image.
+    image::RgbImage::new(8, 8).save(dir.join("images/0001.png")).unwrap();
+    let out = reconstruct(&dir, &["--config", cfg]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("smaller than 32 px"));
+    // An unreadable image.
+    std::fs::write(dir.join("images/0001.png"), b"not a png").unwrap();
+    let out = reconstruct(&dir, &["--config", cfg]);
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("0001.png"));
+    // A malformed configuration.
+    std::fs::write(dir.join("bad.toml"), "size = \"big\"").unwrap();
+    let out = reconstruct(&dir, &["--config", dir.join("bad.toml").to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("bad.toml"));
+    // Nothing was written for the failed runs.
+    assert!(!dir.join("run/report.json").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
