@@ -29,6 +29,8 @@ pub struct RunReport {
     pub mean_iou: f64,
     /// Initial azimuths (degrees).
     pub initial_azimuth_deg: Vec<f64>,
+    /// The camera used: `null` = orthographic, a number = perspective at that distance.
+    pub camera_distance: Option<f64>,
     /// Per-stage losses and timings.
     pub stages: Vec<artic3d_core::StageReport>,
 }
@@ -123,6 +125,7 @@ pub fn write(out: &Path, opt: &Optimizer, rec: &Reconstruction, seconds: f64) ->
         ious,
         mean_iou,
         initial_azimuth_deg: rec.initial_azimuth.iter().map(|a| a.to_degrees()).collect(),
+        camera_distance: rec.model.camera_distance,
         stages: rec.stages.clone(),
     };
     let json = serde_json::to_string_pretty(&report).map_err(|e| CoreError::Format(e.to_string()))?;
@@ -165,7 +168,8 @@ fn write_meshes(out: &Path, rec: &Reconstruction, level: u32) -> Result<(), Core
     let br = model.instances.bone_rot.as_tensor().to_vec3::<f32>()?;
     for (i, name) in rec.obs.names.iter().enumerate() {
         let plain = instance_mesh(model, i, level, None)?;
-        let colors = sample_vertex_colors(&plain.positions, &mirror, &rec.obs.rgb_values[i], rec.obs.size);
+        let colors =
+            sample_vertex_colors(&plain.positions, &mirror, &rec.obs.rgb_values[i], rec.obs.size, model.camera_distance);
         let mesh = artic3d_core::export::ExportMesh { colors, ..plain };
         write_atomic(&inst.join(format!("{name}.glb")), &glb_bytes(&mesh, generator)?)?;
         write_obj(&mesh, &inst, name)?;
@@ -173,7 +177,7 @@ fn write_meshes(out: &Path, rec: &Reconstruction, level: u32) -> Result<(), Core
         let record = InstanceRecord {
             name: name.clone(),
             image_size: [crop.width, crop.height],
-            camera: instance_camera(&crop),
+            camera: instance_camera(&crop, model.camera_distance),
             crop,
             global_rot: [rot[i][0], rot[i][1], rot[i][2]],
             global_trans: [tr[i][0], tr[i][1]],

@@ -103,11 +103,15 @@ pub struct AzimuthSearch {
     pub tilts: Vec<f64>,
     /// Weight of the silhouette loss added to the global stage's during the search.
     pub sil: f64,
+    /// Perspective camera distances tried besides the orthographic camera when
+    /// [`ReconstructConfig::camera_distance`] is not set; the one whose hypotheses fit the
+    /// collection's silhouettes best is kept. Empty: orthographic only (the reference).
+    pub perspective_distances: Vec<f64>,
 }
 
 impl Default for AzimuthSearch {
     fn default() -> Self {
-        Self { candidates: 8, iters: 40, size: 128, tilts: vec![0.0, 0.4], sil: 0.1 }
+        Self { candidates: 8, iters: 40, size: 128, tilts: vec![0.0, 0.4], sil: 0.1, perspective_distances: vec![3.0, 6.0] }
     }
 }
 
@@ -134,6 +138,11 @@ pub struct ReconstructConfig {
     pub joint_stages: Vec<StageConfig>,
     /// Icosphere level of exported meshes.
     pub export_level: u32,
+    /// The camera: absent = chosen by the initial search among the orthographic camera and
+    /// `azimuth_search.perspective_distances` (orthographic when no search runs); a number
+    /// fixes a perspective camera at that distance (world units = half crop widths); 0 or
+    /// less fixes the method's orthographic camera.
+    pub camera_distance: Option<f64>,
 }
 
 impl Default for ReconstructConfig {
@@ -235,6 +244,7 @@ impl ReconstructConfig {
             azimuth_search: AzimuthSearch { iters: 50, ..AzimuthSearch::default() },
             joint_stages: joint_schedule(1.0),
             export_level: 4,
+            camera_distance: None,
         }
     }
 
@@ -251,6 +261,7 @@ impl ReconstructConfig {
             azimuth_search: AzimuthSearch::default(),
             joint_stages: joint_schedule(0.4),
             export_level: 3,
+            camera_distance: None,
         }
     }
 
@@ -277,6 +288,11 @@ impl ReconstructConfig {
         }
         if !(self.crop_margin >= 1.0) {
             return bad("crop_margin must be ≥ 1".into());
+        }
+        if self.camera_distance.is_some_and(|d| d > 0.0 && d <= 1.5)
+            || self.azimuth_search.perspective_distances.iter().any(|&d| !(d > 1.5))
+        {
+            return bad("perspective camera distances must exceed 1.5 (the animal must lie in front of the camera)".into());
         }
         if self.feature_grid < 2 {
             return bad("feature_grid must be ≥ 2".into());

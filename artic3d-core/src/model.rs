@@ -54,6 +54,10 @@ pub struct ArticulatedModel {
     pub bone_rot_rest: Tensor,
     /// Per-instance parameters.
     pub instances: InstanceParams,
+    /// `None`: the method's orthographic camera; `Some(d)`: a perspective camera at distance
+    /// `d` (world units, i.e. half crop widths) on +Z, with the same image of the `Z = 0`
+    /// plane (see [`to_screen`]).
+    pub camera_distance: Option<f64>,
     device: Device,
     /// `[nj, 3]` rest-joint offsets from the parent (`J_i − J_parent(i)`, row 0 zero).
     offsets: Tensor,
@@ -127,6 +131,7 @@ impl ArticulatedModel {
             part_codes: Var::from_tensor(&initial_codes)?,
             bone_rot_rest: Tensor::zeros((nb, 3), DType::F32, device)?,
             instances,
+            camera_distance: None,
             device: device.clone(),
             offsets,
             half_len,
@@ -299,17 +304,31 @@ pub fn sphere_tensor(sphere: &SphereMesh, device: &Device) -> Result<Tensor> {
     Ok(Tensor::from_vec(v, (sphere.num_verts(), 3), device)?)
 }
 
-/// World vertices `[B, V, 3]` → screen vertices for the method's orthographic camera at a
-/// `size × size` image: `u = (1 + X)·size/2`, `v = (1 − Y)·size/2`, depth `5 − Z`.
+/// World vertices `[B, V, 3]` → screen vertices of a `size × size` image.
+///
+/// Orthographic (`distance = None`, the method's camera): `u = (1 + X)·size/2`,
+/// `v = (1 − Y)·size/2`, depth `5 − Z`. Perspective at distance `d`: `X` and `Y` are first
+/// scaled by `d / (d − Z)` (so the `Z = 0` plane images as in the orthographic case) and the
+/// depth is `d − Z`.
 ///
 /// # Errors
 /// Tensor errors.
-pub fn to_screen(verts: &Tensor, size: usize) -> Result<Tensor> {
+pub fn to_screen(verts: &Tensor, size: usize, distance: Option<f64>) -> Result<Tensor> {
     let h = size as f64 / 2.0;
-    let x = verts.narrow(D::Minus1, 0, 1)?;
-    let y = verts.narrow(D::Minus1, 1, 1)?;
+    let mut x = verts.narrow(D::Minus1, 0, 1)?;
+    let mut y = verts.narrow(D::Minus1, 1, 1)?;
     let z = verts.narrow(D::Minus1, 2, 1)?;
-    Ok(Tensor::cat(&[&x.affine(h, h)?, &y.affine(-h, h)?, &z.affine(-1.0, 5.0)?], D::Minus1)?)
+    let depth = match distance {
+        Some(d) => {
+            let depth = z.affine(-1.0, d)?;
+            let k = (depth.recip()? * d)?;
+            x = (x * &k)?;
+            y = (y * &k)?;
+            depth
+        }
+        None => z.affine(-1.0, 5.0)?,
+    };
+    Ok(Tensor::cat(&[&x.affine(h, h)?, &y.affine(-h, h)?, &depth], D::Minus1)?)
 }
 
 /// Face list of `nb` concatenated parts (face indices offset by `b·V`).

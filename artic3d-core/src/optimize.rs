@@ -192,9 +192,10 @@ pub fn run_stage(
         let stop_at = if wts.sil > 0.0 { j % 10 } else { 10 };
         let posed = model.forward(&model.mlp, &batch.ids, &sphere, &x, stage.deform, stop_at)?;
         let mut terms: Vec<(&str, f64, Tensor)> = Vec::new();
-        let screen = to_screen(&posed.verts, size)?;
+        let screen = to_screen(&posed.verts, size, model.camera_distance)?;
         if wts.sil > 0.0 {
-            let settings = RasterSettings::for_sigma(size, size, batch.faces_per_pixel, sigma);
+            let settings = RasterSettings::for_sigma(size, size, batch.faces_per_pixel, sigma)
+                .with_perspective_correct(model.camera_distance.is_some());
             let frags = rasterize(&screen, &faces, &settings)?;
             let alpha = soft_silhouette(&screen, &frags, sigma)?;
             terms.push(("sil", wts.sil, silhouette_loss(&alpha, &masks)?));

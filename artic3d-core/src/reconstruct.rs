@@ -38,10 +38,11 @@ fn hard_fragments(
     let sphere = SphereMesh::icosphere(level);
     let x = sphere_tensor(&sphere, model.device())?;
     let posed = model.forward(&model.mlp, ids, &sphere, &x, deform, 10)?;
-    let screen = to_screen(&posed.verts, size)?;
+    let screen = to_screen(&posed.verts, size, model.camera_distance)?;
     let nb = model.num_parts();
     let faces = Faces::new(part_faces(&sphere, nb), nb * sphere.num_verts())?;
-    let frags = rasterize(&screen, &faces, &RasterSettings::new(size, size))?;
+    let settings = RasterSettings::new(size, size).with_perspective_correct(model.camera_distance.is_some());
+    let frags = rasterize(&screen, &faces, &settings)?;
     Ok((screen, frags, sphere.faces.len()))
 }
 
@@ -109,8 +110,10 @@ pub fn reconstruct(
         (vec![0.0; n], None)
     };
     let mut model = ArticulatedModel::new(skeleton, n, &azimuth, cfg.init_scale, seed, device)?;
+    model.camera_distance = cfg.camera_distance.filter(|&d| d > 0.0);
     if let Some(f) = found {
         f.params.copy_into(&model.instances)?;
+        model.camera_distance = f.camera_distance;
     }
     let ids: Vec<usize> = (0..n).collect();
     let batch =

@@ -5,9 +5,13 @@
 //! 1. Coarse: every image starts from `candidates` azimuths × `tilts`; the global stage plus
 //!    a silhouette term runs on all of them at low resolution; the best hard-silhouette IoU
 //!    per image wins.
-//! 2. Head/tail check: silhouettes of an elongated animal also fit with head and tail
-//!    swapped (azimuth + 180°), so the winner and its swapped twin both run a short pose
-//!    stage (bone rotations free); the better IoU wins.
+//! 2. Hypotheses and camera: silhouettes of an elongated animal also fit with head and tail
+//!    swapped (azimuth + 180°), and an orthographic silhouette cannot tell a view from its
+//!    depth-reversed twin (`(g0, −g1, π − g2)`, near and far exchanged). Each winner, its
+//!    head/tail swap and their twins run a short pose stage (bone rotations free) under the
+//!    orthographic camera and under each perspective distance; the camera with the best mean
+//!    IoU over the collection is kept, and under it each image's best hypothesis. Under
+//!    perspective, twins have different silhouettes, which is what resolves them.
 
 use artic3d_skeleton::Skeleton;
 use candle_core::{Device, Tensor};
@@ -63,6 +67,7 @@ impl ParamValues {
 /// What the search found.
 pub(crate) struct SearchResult {
     pub azimuth: Vec<f64>,
+    pub camera_distance: Option<f64>,
     pub params: ParamValues,
     pub reports: Vec<StageReport>,
 }
@@ -110,38 +115,70 @@ pub(crate) fn search_initial_pose(
     let masks = render_masks(&model, &ids, coarse.mesh_level, false, s.size)?;
     let best = best_per_image(&masks, &obs, n, c);
     let values = ParamValues::read(&model.instances)?;
-    // Head/tail check: each winner and its azimuth + 180° twin.
-    let chosen: Vec<usize> = best.iter().flat_map(|&(b, _)| [b, b]).collect();
-    let mut pair = values.select(&chosen);
-    for h in pair.rot.iter_mut().skip(1).step_by(2) {
-        h[2] += std::f32::consts::PI;
-        h[1] = -h[1];
+    // Hypotheses per winner: as found, head and tail swapped (azimuth + 180°), and the
+    // depth-reversed twins of both (`(g0, −g1, π − g2)`: the same orthographic silhouette, a
+    // different perspective one). Each camera model runs a short pose stage on all of them.
+    const H: usize = 4;
+    let chosen: Vec<usize> = best.iter().flat_map(|&(b, _)| [b; H]).collect();
+    let mut hyp = values.select(&chosen);
+    for (k, r) in hyp.rot.iter_mut().enumerate() {
+        let h = k % H;
+        if h % 2 == 1 {
+            r[2] += std::f32::consts::PI;
+            r[1] = -r[1];
+        }
+        if h >= 2 {
+            r[1] = -r[1];
+            r[2] = std::f32::consts::PI - r[2];
+        }
     }
-    let mut model2 = ArticulatedModel::new(skeleton, 2 * n, &vec![0.0; 2 * n], cfg.init_scale, seed, device)?;
-    pair.copy_into(&model2.instances)?;
+    let cameras: Vec<Option<f64>> = match cfg.camera_distance {
+        Some(d) if d > 0.0 => vec![Some(d)],
+        Some(_) => vec![None],
+        None => std::iter::once(None).chain(s.perspective_distances.iter().map(|&d| Some(d))).collect(),
+    };
     let mut refine = cfg.joint_stages.get(1).cloned().unwrap_or_else(|| coarse.clone());
-    refine.name = "search (head/tail)".into();
     refine.iters = s.iters;
     refine.level = 3;
     refine.vars = vec![Variable::GlobalPose, Variable::BoneRot];
     refine.weights.sil = s.sil;
-    let ids2: Vec<usize> = (0..2 * n).collect();
-    let batch2 = Batch { ids: ids2.clone(), images: ids2.iter().map(|i| i / 2).collect(), obs: &obs, faces_per_pixel: k, reg_level: cfg.reg_level };
-    reports.push(run_stage(&mut model2, &refine, &batch2, &mut rng, hooks)?);
-    let masks2 = render_masks(&model2, &ids2, refine.mesh_level, false, s.size)?;
-    let best2 = best_per_image(&masks2, &obs, n, 2);
-    let mut v2 = ParamValues::read(&model2.instances)?;
-    // The pose stage re-centred model2's rest pose; hand on absolute bone angles.
-    let rest = model2.bone_rot_rest.to_vec2::<f32>()?;
-    for inst in &mut v2.bone {
-        for (b, r) in inst.iter_mut().zip(&rest) {
-            for (x, y) in b.iter_mut().zip(r) {
-                *x += y;
+    let ids2: Vec<usize> = (0..H * n).collect();
+    let mut best_camera: Option<(f64, Option<f64>, ParamValues)> = None;
+    for cam in cameras {
+        let mut model2 = ArticulatedModel::new(skeleton, H * n, &vec![0.0; H * n], cfg.init_scale, seed, device)?;
+        model2.camera_distance = cam;
+        hyp.copy_into(&model2.instances)?;
+        refine.name = match cam {
+            None => "search: orthographic".into(),
+            Some(d) => format!("search: perspective {d}"),
+        };
+        let batch2 = Batch {
+            ids: ids2.clone(),
+            images: ids2.iter().map(|i| i / H).collect(),
+            obs: &obs,
+            faces_per_pixel: k,
+            reg_level: cfg.reg_level,
+        };
+        reports.push(run_stage(&mut model2, &refine, &batch2, &mut rng, hooks)?);
+        let masks2 = render_masks(&model2, &ids2, refine.mesh_level, false, s.size)?;
+        let best2 = best_per_image(&masks2, &obs, n, H);
+        let mean_iou = best2.iter().map(|b| b.1).sum::<f64>() / n as f64;
+        let mut v2 = ParamValues::read(&model2.instances)?;
+        // The pose stage re-centred model2's rest pose; hand on absolute bone angles.
+        let rest = model2.bone_rot_rest.to_vec2::<f32>()?;
+        for inst in &mut v2.bone {
+            for (b, r) in inst.iter_mut().zip(&rest) {
+                for (x, y) in b.iter_mut().zip(r) {
+                    *x += y;
+                }
             }
         }
+        let winners: Vec<usize> = best2.iter().map(|b| b.0).collect();
+        if best_camera.as_ref().is_none_or(|(m, _, _)| mean_iou > *m) {
+            best_camera = Some((mean_iou, cam, v2.select(&winners)));
+        }
     }
-    let winners: Vec<usize> = best2.iter().map(|b| b.0).collect();
-    let params = v2.select(&winners);
+    let (_, camera_distance, params) = best_camera.ok_or_else(|| CoreError::Config("no camera to search".into()))?;
     let azimuth = params.rot.iter().map(|r| f64::from(r[2])).collect();
-    Ok(SearchResult { azimuth, params, reports })
+    Ok(SearchResult { azimuth, params, reports, camera_distance })
 }

@@ -200,21 +200,28 @@ fn part_colors(parts: usize, per_part: usize) -> Vec<[f32; 3]> {
     (0..parts * per_part).map(|k| T[(k / per_part) % T.len()]).collect()
 }
 
-/// The camera of an instance in input-image pixels: the method's orthographic view
-/// (`u = (1 + X)·side/2 + x0`, `v = (1 − Y)·side/2 + y0`, depth `5 − Z`) of the crop.
-pub fn instance_camera(crop: &Crop) -> Camera {
+/// The camera of an instance in input-image pixels: the model's view of the crop
+/// (orthographic: `u = (1 + X)·side/2 + x0`, `v = (1 − Y)·side/2 + y0`, depth `5 − Z`;
+/// perspective at distance `d`: the same with `X, Y` scaled by `d/(d − Z)`).
+pub fn instance_camera(crop: &Crop, distance: Option<f64>) -> Camera {
     let h = crop.side / 2.0;
-    let w2c = DMat4::from_cols_array_2d(&[[1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 0.0, 5.0, 1.0]]);
-    Camera::new(Projection::Orthographic, h, h, crop.x0 + h, crop.y0 + h, w2c)
+    let d = distance.unwrap_or(5.0);
+    let w2c = DMat4::from_cols_array_2d(&[[1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 0.0, d, 1.0]]);
+    match distance {
+        None => Camera::new(Projection::Orthographic, h, h, crop.x0 + h, crop.y0 + h, w2c),
+        Some(d) => Camera::new(Projection::Perspective, h * d, h * d, crop.x0 + h, crop.y0 + h, w2c),
+    }
 }
 
 /// Sample-mode vertex colours (spec §6): each vertex takes the crop's colour at its
 /// projection, unless its mirror vertex is nearer the camera (larger world Z), whose colour
-/// it then takes. `verts` are world positions, `mirror` σV, `rgb` the `size²` crop.
-pub fn sample_vertex_colors(verts: &[[f32; 3]], mirror: &[u32], rgb: &[f32], size: usize) -> Vec<[f32; 3]> {
+/// it then takes. `verts` are world positions, `mirror` σV, `rgb` the `size²` crop,
+/// `distance` the camera (see [`crate::to_screen`]).
+pub fn sample_vertex_colors(verts: &[[f32; 3]], mirror: &[u32], rgb: &[f32], size: usize, distance: Option<f64>) -> Vec<[f32; 3]> {
     let sample = |p: &[f32; 3]| -> [f32; 3] {
-        let u = (1.0 + p[0]) * size as f32 / 2.0 - 0.5;
-        let v = (1.0 - p[1]) * size as f32 / 2.0 - 0.5;
+        let k = distance.map_or(1.0, |d| (d / (d - f64::from(p[2]))) as f32);
+        let u = (1.0 + k * p[0]) * size as f32 / 2.0 - 0.5;
+        let v = (1.0 - k * p[1]) * size as f32 / 2.0 - 0.5;
         let (x0, y0) = (u.floor(), v.floor());
         let (fx, fy) = (u - x0, v - y0);
         let at = |x: f32, y: f32, c: usize| -> f32 {
