@@ -27,13 +27,29 @@ fn main() -> Result<()> {
         let p = rest[i].w_axis;
         Ok([f64::from(p.x), f64::from(p.y), f64::from(p.z)])
     };
-    let verts: Vec<[f64; 3]> = asset.positions.iter().map(|p| [f64::from(p.x), f64::from(p.y), f64::from(p.z)]).collect();
+    let verts: Vec<[f64; 3]> =
+        asset.positions.iter().map(|p| [f64::from(p.x), f64::from(p.y), f64::from(p.z)]).collect();
     let nose = *verts.iter().max_by(|a, b| a[2].total_cmp(&b[2])).context("empty mesh")?;
     let tail = *verts.iter().min_by(|a, b| a[2].total_cmp(&b[2])).context("empty mesh")?;
     let ground = |p: [f64; 3]| [p[0], 0.5, p[2]];
     let names = [
-        "root", "neck", "head", "nose", "hip", "tail_mid", "tail_tip", "left_elbow", "left_front_paw", "right_elbow",
-        "right_front_paw", "left_knee", "left_hock", "left_hind_paw", "right_knee", "right_hock", "right_hind_paw",
+        "root",
+        "neck",
+        "head",
+        "nose",
+        "hip",
+        "tail_mid",
+        "tail_tip",
+        "left_elbow",
+        "left_front_paw",
+        "right_elbow",
+        "right_front_paw",
+        "left_knee",
+        "left_hock",
+        "left_hind_paw",
+        "right_knee",
+        "right_hock",
+        "right_hind_paw",
     ];
     let hip = node("b_Hip_01")?;
     let joints_fox = vec![
@@ -102,6 +118,11 @@ fn main() -> Result<()> {
     let mut s = Skeleton::new(joints, parents, clusters, xz, y)?;
     s.joint_names = Some(names.iter().map(|n| n.to_string()).collect());
     s.write_json_file(out)?;
-    println!("wrote {out}: {} joints, {} bones, symmetric bone pairs {:?}", s.num_joints(), s.num_bones(), s.symmetric_bone_pairs());
+    println!(
+        "wrote {out}: {} joints, {} bones, symmetric bone pairs {:?}",
+        s.num_joints(),
+        s.num_bones(),
+        s.symmetric_bone_pairs()
+    );
     Ok(())
 }

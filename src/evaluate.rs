@@ -48,10 +48,8 @@ pub struct LoadedInstance {
 pub fn load_instances(run: &Path) -> Result<Vec<LoadedInstance>, CoreError> {
     let dir = run.join("instances");
     let rd = std::fs::read_dir(&dir).map_err(|source| CoreError::Io { path: dir.clone(), source })?;
-    let mut jsons: Vec<_> = rd
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "json"))
-        .collect();
+    let mut jsons: Vec<_> =
+        rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|e| e == "json")).collect();
     jsons.sort();
     let mut out = Vec::new();
     for j in jsons {

@@ -20,16 +20,16 @@
 //! - `cuda`, `metal`: forwarded to Candle.
 #![deny(missing_docs)]
 
-mod optimizer;
 pub mod evaluate;
+mod optimizer;
 pub mod run_folder;
 
 pub use artic3d_core as core;
 pub use artic3d_core::{ReconstructConfig, Reconstruction};
-pub use optimizer::{Optimizer, OptimizerBuilder, ProgressFn};
 pub use artic3d_diffusion as diffusion;
 pub use artic3d_render as render;
 pub use artic3d_skeleton as skeleton;
+pub use optimizer::{Optimizer, OptimizerBuilder, ProgressFn};
 
 /// Dependencies whose types appear in this crate's API, so embedders use matching versions.
 pub mod external {

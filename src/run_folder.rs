@@ -4,7 +4,9 @@
 use std::path::Path;
 
 use artic3d_core::export::{glb_bytes, instance_camera, instance_mesh, rest_mesh, sample_vertex_colors, write_obj};
-use artic3d_core::{CoreError, ReconstructConfig, Reconstruction, SphereMesh, mask_iou, render_masks, render_part_labels};
+use artic3d_core::{
+    CoreError, ReconstructConfig, Reconstruction, SphereMesh, mask_iou, render_masks, render_part_labels,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::optimizer::Optimizer;
@@ -168,8 +170,13 @@ fn write_meshes(out: &Path, rec: &Reconstruction, level: u32) -> Result<(), Core
     let br = model.instances.bone_rot.as_tensor().to_vec3::<f32>()?;
     for (i, name) in rec.obs.names.iter().enumerate() {
         let plain = instance_mesh(model, i, level, None)?;
-        let colors =
-            sample_vertex_colors(&plain.positions, &mirror, &rec.obs.rgb_values[i], rec.obs.size, model.camera_distance);
+        let colors = sample_vertex_colors(
+            &plain.positions,
+            &mirror,
+            &rec.obs.rgb_values[i],
+            rec.obs.size,
+            model.camera_distance,
+        );
         let mesh = artic3d_core::export::ExportMesh { colors, ..plain };
         write_atomic(&inst.join(format!("{name}.glb")), &glb_bytes(&mesh, generator)?)?;
         write_obj(&mesh, &inst, name)?;

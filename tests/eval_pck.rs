@@ -35,7 +35,8 @@ fn read_npy_f32(path: &std::path::Path) -> Vec<f32> {
 
 fn gt_instances(clean: &std::path::Path, noise_px: f64) -> (Vec<ProjectedInstance>, AnnotationSet) {
     let ann = AnnotationSet::from_gt_json(&clean.join("gt.json")).unwrap();
-    let rest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(clean.join("rest_mesh.json")).unwrap()).unwrap();
+    let rest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(clean.join("rest_mesh.json")).unwrap()).unwrap();
     let faces: Vec<[u32; 3]> = serde_json::from_value(rest["faces"].clone()).unwrap();
     let gt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(clean.join("gt.json")).unwrap()).unwrap();
     let mut out = Vec::new();
@@ -85,17 +86,42 @@ fn the_all_instance_search_of_the_reference_is_wrong() {
     // Two instances of a two-vertex "mesh". In A, vertex 0 sits on the keypoint's
     // position; in B vertex 1 is even closer to A's keypoint position (in B's own image),
     // so searching over all instances picks B's vertex 1 — and transfers the wrong vertex.
-    let a = ProjectedInstance { name: "a".into(), verts_2d: vec![[10.0, 10.0], [90.0, 90.0]], visible: vec![true; 2], crop_side: 100.0 };
-    let b = ProjectedInstance { name: "b".into(), verts_2d: vec![[50.0, 50.0], [10.5, 10.0]], visible: vec![true; 2], crop_side: 100.0 };
+    let a = ProjectedInstance {
+        name: "a".into(),
+        verts_2d: vec![[10.0, 10.0], [90.0, 90.0]],
+        visible: vec![true; 2],
+        crop_side: 100.0,
+    };
+    let b = ProjectedInstance {
+        name: "b".into(),
+        verts_2d: vec![[50.0, 50.0], [10.5, 10.0]],
+        visible: vec![true; 2],
+        crop_side: 100.0,
+    };
     let ann = AnnotationSet {
         keypoint_names: vec!["nose".into()],
         images: vec![
-            artic3d::core::eval::Annotation { name: "a".into(), keypoints: vec![[10.4, 10.0, 1.0]], bbox: Some([0.0, 0.0, 100.0, 100.0]) },
-            artic3d::core::eval::Annotation { name: "b".into(), keypoints: vec![[50.0, 50.0, 1.0]], bbox: Some([0.0, 0.0, 100.0, 100.0]) },
+            artic3d::core::eval::Annotation {
+                name: "a".into(),
+                keypoints: vec![[10.4, 10.0, 1.0]],
+                bbox: Some([0.0, 0.0, 100.0, 100.0]),
+            },
+            artic3d::core::eval::Annotation {
+                name: "b".into(),
+                keypoints: vec![[50.0, 50.0, 1.0]],
+                bbox: Some([0.0, 0.0, 100.0, 100.0]),
+            },
         ],
     };
-    let right = keypoint_transfer_pck(&[a.clone(), b.clone()], &ann, &PckConfig { alphas: vec![0.05], variant: PckVariant::BoxNormalised }).unwrap();
-    let bug = keypoint_transfer_pck(&[a, b], &ann, &PckConfig { alphas: vec![0.05], variant: PckVariant::AllInstancesBug }).unwrap();
+    let right = keypoint_transfer_pck(
+        &[a.clone(), b.clone()],
+        &ann,
+        &PckConfig { alphas: vec![0.05], variant: PckVariant::BoxNormalised },
+    )
+    .unwrap();
+    let bug =
+        keypoint_transfer_pck(&[a, b], &ann, &PckConfig { alphas: vec![0.05], variant: PckVariant::AllInstancesBug })
+            .unwrap();
     // a→b: the right protocol matches vertex 0 of a and lands on b's nose (correct); the
     // buggy search picks vertex 1 (from b's list) and lands at (10.5, 10) in b: wrong.
     assert_eq!(right.pooled[0], 100.0);

@@ -80,7 +80,8 @@ fn writes_a_complete_run_folder() {
     for f in ["run.toml", "skeleton.json", "report.json", "shared.glb"] {
         assert!(run.join(f).is_file(), "missing {f}");
     }
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("report.json")).unwrap()).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("report.json")).unwrap()).unwrap();
     assert_eq!(report["images"].as_array().unwrap().len(), 3);
     assert!(report["stages"].as_array().unwrap().len() >= 9);
     let mut glbs = vec![run.join("shared.glb")];
@@ -140,7 +141,11 @@ fn bad_input_gets_clear_errors() {
     // A missing mask.
     std::fs::remove_file(dir.join("masks/0001.png")).unwrap();
     let out = reconstruct(&dir, &["--config", cfg]);
-    assert!(String::from_utf8_lossy(&out.stderr).contains("no mask for image 0001"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("no mask for image 0001"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     // A mask of the wrong size.
     image::GrayImage::new(20, 30).save(dir.join("masks/0001.png")).unwrap();
     let out = reconstruct(&dir, &["--config", cfg]);

@@ -111,7 +111,14 @@ pub struct AzimuthSearch {
 
 impl Default for AzimuthSearch {
     fn default() -> Self {
-        Self { candidates: 8, iters: 40, size: 128, tilts: vec![0.0, 0.4], sil: 0.1, perspective_distances: vec![3.0, 6.0] }
+        Self {
+            candidates: 8,
+            iters: 40,
+            size: 128,
+            tilts: vec![0.0, 0.4],
+            sil: 0.1,
+            perspective_distances: vec![3.0, 6.0],
+        }
     }
 }
 
@@ -292,7 +299,9 @@ impl ReconstructConfig {
         if self.camera_distance.is_some_and(|d| d > 0.0 && d <= 1.5)
             || self.azimuth_search.perspective_distances.iter().any(|&d| !(d > 1.5))
         {
-            return bad("perspective camera distances must exceed 1.5 (the animal must lie in front of the camera)".into());
+            return bad(
+                "perspective camera distances must exceed 1.5 (the animal must lie in front of the camera)".into()
+            );
         }
         if self.feature_grid < 2 {
             return bad("feature_grid must be ≥ 2".into());

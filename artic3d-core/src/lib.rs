@@ -5,30 +5,30 @@
 //! exports and evaluation.
 #![deny(missing_docs)]
 
-mod error;
-mod euler;
-pub mod losses;
 mod config;
 mod data;
-mod optimize;
-mod metrics;
-mod reconstruct;
-mod search;
-pub mod export;
+mod error;
+mod euler;
 pub mod eval;
+pub mod export;
+pub mod losses;
+mod metrics;
 mod mirror;
 mod mlp;
 mod model;
+mod optimize;
+mod reconstruct;
+mod search;
 mod sphere;
 
+pub use config::{AzimuthSearch, LossWeights, ReconstructConfig, StageConfig, Variable};
+pub use data::{Crop, InputImage, MIN_IMAGE_SIDE, Observations, downsample_mask, mask_crop, read_collection, resample};
 pub use error::{CoreError, Result};
 pub use euler::euler_to_matrix;
+pub use metrics::mask_iou;
 pub use mirror::mirror_map;
 pub use mlp::{FIRST_INSTANCE_LAYER, MLP_LAYERS, PartMlps};
 pub use model::{ArticulatedModel, InstanceParams, Posed, part_faces, sphere_tensor, to_screen};
-pub use sphere::SphereMesh;
-pub use config::{AzimuthSearch, LossWeights, ReconstructConfig, StageConfig, Variable};
-pub use data::{Crop, InputImage, MIN_IMAGE_SIDE, Observations, downsample_mask, mask_crop, read_collection, resample};
 pub use optimize::{Batch, Hooks, Progress, StageReport, recentre_rest_pose, run_stage};
-pub use metrics::mask_iou;
 pub use reconstruct::{Reconstruction, reconstruct, render_masks, render_part_labels};
+pub use sphere::SphereMesh;

@@ -105,8 +105,9 @@ pub fn recentre_rest_pose(model: &mut ArticulatedModel) -> Result<()> {
 fn freeze_gradients(model: &ArticulatedModel, grads: &mut GradStore, level: u32) -> Result<()> {
     let nb = model.num_parts();
     let dev = model.device();
-    let keep: Vec<f32> =
-        (0..nb).map(|b| if matches!(level, 1 | 2) && model.skeleton.bone_depth(b) > level as usize { 0.0 } else { 1.0 }).collect();
+    let keep: Vec<f32> = (0..nb)
+        .map(|b| if matches!(level, 1 | 2) && model.skeleton.bone_depth(b) > level as usize { 0.0 } else { 1.0 })
+        .collect();
     let keep = Tensor::from_vec(keep, nb, dev)?;
     let br = model.instances.bone_rot.as_tensor();
     if let Some(g) = grads.get(br) {
@@ -173,10 +174,8 @@ pub fn run_stage(
     let img_idx = Tensor::new(batch.images.iter().map(|&i| i as u32).collect::<Vec<_>>().as_slice(), &dev)?;
     let masks = batch.obs.masks.index_select(&img_idx, 0)?;
     let size = batch.obs.size;
-    let joint_mirror = Tensor::new(
-        model.skeleton.joint_mirror().iter().map(|&i| i as u32).collect::<Vec<_>>().as_slice(),
-        &dev,
-    )?;
+    let joint_mirror =
+        Tensor::new(model.skeleton.joint_mirror().iter().map(|&i| i as u32).collect::<Vec<_>>().as_slice(), &dev)?;
     let mut sigma = stage.sigma;
     let mut report = StageReport { name: stage.name.clone(), ..Default::default() };
     let mut last_good = Snapshot::take(&vars)?;

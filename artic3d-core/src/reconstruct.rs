@@ -50,7 +50,13 @@ fn hard_fragments(
 ///
 /// # Errors
 /// Tensor and render errors.
-pub fn render_masks(model: &ArticulatedModel, ids: &[usize], level: u32, deform: bool, size: usize) -> Result<Vec<Vec<f32>>> {
+pub fn render_masks(
+    model: &ArticulatedModel,
+    ids: &[usize],
+    level: u32,
+    deform: bool,
+    size: usize,
+) -> Result<Vec<Vec<f32>>> {
     let (_, frags, _) = hard_fragments(model, ids, level, deform, size)?;
     let cov = coverage_mask(&frags, &Device::Cpu)?;
     Ok(cov.flatten_from(1)?.to_vec2::<f32>()?)
@@ -73,9 +79,7 @@ pub fn render_part_labels(
     Ok(frags
         .ids()
         .chunks(per_image)
-        .map(|img| {
-            img.chunks(k).map(|c| if c[0] == u32::MAX { None } else { Some(c[0] / per_part as u32) }).collect()
-        })
+        .map(|img| img.chunks(k).map(|c| if c[0] == u32::MAX { None } else { Some(c[0] / per_part as u32) }).collect())
         .collect())
 }
 
@@ -116,8 +120,13 @@ pub fn reconstruct(
         model.camera_distance = f.camera_distance;
     }
     let ids: Vec<usize> = (0..n).collect();
-    let batch =
-        Batch { ids: ids.clone(), images: ids, obs: &obs, faces_per_pixel: cfg.faces_per_pixel, reg_level: cfg.reg_level };
+    let batch = Batch {
+        ids: ids.clone(),
+        images: ids,
+        obs: &obs,
+        faces_per_pixel: cfg.faces_per_pixel,
+        reg_level: cfg.reg_level,
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let searched = !stages.is_empty();
     for (si, stage) in cfg.joint_stages.iter().enumerate() {

@@ -109,7 +109,13 @@ pub(crate) fn search_initial_pose(
     coarse.weights.sil = s.sil;
     let ids: Vec<usize> = (0..n * c).collect();
     let k = cfg.faces_per_pixel.min(8);
-    let batch = Batch { ids: ids.clone(), images: ids.iter().map(|i| i / c).collect(), obs: &obs, faces_per_pixel: k, reg_level: cfg.reg_level };
+    let batch = Batch {
+        ids: ids.clone(),
+        images: ids.iter().map(|i| i / c).collect(),
+        obs: &obs,
+        faces_per_pixel: k,
+        reg_level: cfg.reg_level,
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
     let mut reports = vec![run_stage(&mut model, &coarse, &batch, &mut rng, hooks)?];
     let masks = render_masks(&model, &ids, coarse.mesh_level, false, s.size)?;

@@ -157,14 +157,17 @@ fn feat_reference(uv: &[[f64; 2]], grid: &FeatureGrid, part_feats: &[f32], per_p
         .map(|(p, qp)| grid.masks[0][p] as f64 * r.iter().map(|rk| dist(qp, rk)).fold(f64::MAX, f64::min))
         .sum::<f64>()
         / (hw * hw) as f64;
-    let d2: f64 = r.iter().map(|rk| q.iter().map(|qp| dist(qp, rk)).fold(f64::MAX, f64::min)).sum::<f64>() / uv.len() as f64;
+    let d2: f64 =
+        r.iter().map(|rk| q.iter().map(|qp| dist(qp, rk)).fold(f64::MAX, f64::min)).sum::<f64>() / uv.len() as f64;
     d1 + 0.1 * d2
 }
 
 #[test]
 fn feature_loss_matches_a_brute_force_chamfer() {
     let hw = 5;
-    let mask: Vec<f32> = (0..hw * hw).map(|p| if (1..4).contains(&(p % hw)) && (1..3).contains(&(p / hw)) { 1.0 } else { 0.0 }).collect();
+    let mask: Vec<f32> = (0..hw * hw)
+        .map(|p| if (1..4).contains(&(p % hw)) && (1..3).contains(&(p / hw)) { 1.0 } else { 0.0 })
+        .collect();
     let uv = [[0.31, 0.27], [0.52, 0.41], [0.93, 0.12], [0.05, 0.66]];
     let flat: Vec<f64> = uv.iter().flatten().copied().collect();
     // Masks only (d = 0, the k-d tree path) and with 2-d features (the brute-force path).

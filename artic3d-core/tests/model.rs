@@ -63,7 +63,8 @@ fn jitter_has_the_level_scaled_deviation() {
     let s = SphereMesh::icosphere(3);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let j = s.jittered(&mut rng);
-    let d: Vec<f64> = s.verts.iter().zip(&j.verts).flat_map(|(a, b)| (0..3).map(move |i| f64::from(b[i] - a[i]))).collect();
+    let d: Vec<f64> =
+        s.verts.iter().zip(&j.verts).flat_map(|(a, b)| (0..3).map(move |i| f64::from(b[i] - a[i]))).collect();
     let std = (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64).sqrt();
     assert!((std - 0.01 / 8.0).abs() < 0.0002, "{std}");
     assert_eq!(j.faces, s.faces);
@@ -73,7 +74,8 @@ fn jitter_has_the_level_scaled_deviation() {
 fn euler_matrices_compose_in_the_named_order() {
     let a = Tensor::new(&[[0.3f64, -0.7, 1.1]], &Device::Cpu).unwrap();
     let r = euler_to_matrix(&a, "YZX").unwrap().squeeze(0).unwrap().to_vec2::<f64>().unwrap();
-    let (c0, s0, c1, s1, c2, s2) = (0.3f64.cos(), 0.3f64.sin(), (-0.7f64).cos(), (-0.7f64).sin(), 1.1f64.cos(), 1.1f64.sin());
+    let (c0, s0, c1, s1, c2, s2) =
+        (0.3f64.cos(), 0.3f64.sin(), (-0.7f64).cos(), (-0.7f64).sin(), 1.1f64.cos(), 1.1f64.sin());
     let ry = [[c0, 0.0, s0], [0.0, 1.0, 0.0], [-s0, 0.0, c0]];
     let rz = [[c1, -s1, 0.0], [s1, c1, 0.0], [0.0, 0.0, 1.0]];
     let rx = [[1.0, 0.0, 0.0], [0.0, c2, -s2], [0.0, s2, c2]];

@@ -2,7 +2,8 @@
 //! fresh model to them, and check that silhouettes and limb poses are recovered.
 
 use artic3d_core::{
-    ArticulatedModel, InputImage, LossWeights, ReconstructConfig, StageConfig, Variable, mask_iou, reconstruct, render_masks,
+    ArticulatedModel, InputImage, LossWeights, ReconstructConfig, StageConfig, Variable, mask_iou, reconstruct,
+    render_masks,
 };
 use artic3d_skeleton::Skeleton;
 use candle_core::{Device, Tensor};
@@ -72,7 +73,10 @@ fn fits_silhouettes_and_recovers_limb_poses() {
     // Ground truth: posed, tilted, slightly scaled.
     let gt = ArticulatedModel::new(&sk, n, &az, 1.0, 1, &dev).unwrap();
     gt.instances.bone_rot.set(&Tensor::from_vec(gt_pose(n, nb), (n, nb, 3), &dev).unwrap()).unwrap();
-    gt.instances.global_rot.set(&Tensor::new(&[[0.05f32, 0.2, 1.3], [0.0, 0.1, 1.7], [-0.05, 0.25, 1.9]], &dev).unwrap()).unwrap();
+    gt.instances
+        .global_rot
+        .set(&Tensor::new(&[[0.05f32, 0.2, 1.3], [0.0, 0.1, 1.7], [-0.05, 0.25, 1.9]], &dev).unwrap())
+        .unwrap();
     let ids: Vec<usize> = (0..n).collect();
     let masks = render_masks(&gt, &ids, 2, false, size).unwrap();
     let inputs: Vec<InputImage> = masks
@@ -86,7 +90,8 @@ fn fits_silhouettes_and_recovers_limb_poses() {
             height: size as u32,
         })
         .collect();
-    let mut w = LossWeights { feat: 1.0, sil: 0.3, can_prior: 0.1, global_prior: 0.01, pose_prior: 0.01, ..Default::default() };
+    let mut w =
+        LossWeights { feat: 1.0, sil: 0.3, can_prior: 0.1, global_prior: 0.01, pose_prior: 0.01, ..Default::default() };
     let mut stages = vec![StageConfig {
         name: "G".into(),
         vars: vec![Variable::GlobalPose],
@@ -124,7 +129,13 @@ fn fits_silhouettes_and_recovers_limb_poses() {
         weights: LossWeights { sil: 1.0, can_prior: 0.1, pose_prior: 0.001, ..Default::default() },
         ..Default::default()
     });
-    let cfg = ReconstructConfig { size, faces_per_pixel: 8, feature_grid: 32, joint_stages: stages, ..ReconstructConfig::fast() };
+    let cfg = ReconstructConfig {
+        size,
+        faces_per_pixel: 8,
+        feature_grid: 32,
+        joint_stages: stages,
+        ..ReconstructConfig::fast()
+    };
     let rec = reconstruct(&inputs, &sk, &cfg, 0, &dev, Default::default()).unwrap();
     let fit = render_masks(&rec.model, &ids, 2, false, size).unwrap();
     let ious: Vec<f64> = (0..n).map(|i| mask_iou(&fit[i], &rec.obs.mask_values[i])).collect();

@@ -37,11 +37,22 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let out = a.run.join("eval.json");
     std::fs::write(out.with_extension("json.tmp"), json)?;
     std::fs::rename(out.with_extension("json.tmp"), &out)?;
-    println!("{} instances, {} ordered pairs, {} valid keypoint matches", report.instances.len(), report.pck.pairs, report.pck.valid);
+    println!(
+        "{} instances, {} ordered pairs, {} valid keypoint matches",
+        report.instances.len(),
+        report.pck.pairs,
+        report.pck.valid
+    );
     println!("| metric | α = 0.05 | α = 0.1 |\n|---|---:|---:|");
-    println!("| PCK (box, mean over pairs) | {:.1} | {:.1} |", report.pck.mean_over_pairs[0], report.pck.mean_over_pairs[1]);
+    println!(
+        "| PCK (box, mean over pairs) | {:.1} | {:.1} |",
+        report.pck.mean_over_pairs[0], report.pck.mean_over_pairs[1]
+    );
     println!("| PCK (box, pooled) | {:.1} | {:.1} |", report.pck.pooled[0], report.pck.pooled[1]);
-    println!("| PCK (crop, mean over pairs) | {:.1} | {:.1} |", report.pck_crop.mean_over_pairs[0], report.pck_crop.mean_over_pairs[1]);
+    println!(
+        "| PCK (crop, mean over pairs) | {:.1} | {:.1} |",
+        report.pck_crop.mean_over_pairs[0], report.pck_crop.mean_over_pairs[1]
+    );
     if !report.ious.is_empty() {
         println!("mask IoU (input resolution): {:.4}", report.mean_iou);
     }

@@ -99,6 +99,11 @@ pub fn run(a: ReconstructArgs) -> anyhow::Result<()> {
     }
     let summary = artic3d::run_folder::write(&a.out, &opt, &rec, start.elapsed().as_secs_f64())?;
     println!("wrote {}", a.out.display());
-    println!("mean silhouette IoU {:.4} over {} images, {:.1} s", summary.mean_iou, summary.ious.len(), summary.seconds);
+    println!(
+        "mean silhouette IoU {:.4} over {} images, {:.1} s",
+        summary.mean_iou,
+        summary.ious.len(),
+        summary.seconds
+    );
     Ok(())
 }

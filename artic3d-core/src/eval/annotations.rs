@@ -86,7 +86,8 @@ impl AnnotationSet {
     /// I/O or JSON errors, or keypoint lists of the wrong length.
     pub fn from_gt_json(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(crate::error::io_err(path))?;
-        let f: GtFile = serde_json::from_str(&text).map_err(|e| CoreError::Format(format!("{}: {e}", path.display())))?;
+        let f: GtFile =
+            serde_json::from_str(&text).map_err(|e| CoreError::Format(format!("{}: {e}", path.display())))?;
         let k = f.keypoint_names.len();
         for im in &f.images {
             if im.keypoints.len() != k {
@@ -100,7 +101,11 @@ impl AnnotationSet {
         }
         Ok(Self {
             keypoint_names: f.keypoint_names,
-            images: f.images.into_iter().map(|i| Annotation { name: i.name, keypoints: i.keypoints, bbox: i.bbox }).collect(),
+            images: f
+                .images
+                .into_iter()
+                .map(|i| Annotation { name: i.name, keypoints: i.keypoints, bbox: i.bbox })
+                .collect(),
         })
     }
 
@@ -126,7 +131,8 @@ impl AnnotationSet {
             let &(w, h) = sizes.get(&name).ok_or_else(|| fmt(format!("no image size for {name}")))?;
             let raw = rec.get(kps_col).unwrap_or_default();
             let text = if occluded { raw.replace('\'', "\"") } else { raw.to_string() };
-            let list: Vec<serde_json::Value> = serde_json::from_str(&text).map_err(|e| fmt(format!("{name}: kps: {e}")))?;
+            let list: Vec<serde_json::Value> =
+                serde_json::from_str(&text).map_err(|e| fmt(format!("{name}: kps: {e}")))?;
             let mut kps = vec![[0.0, 0.0, 0.0]; LASSIE_KEYPOINTS.len()];
             for entry in list {
                 let v = if occluded { entry.get("value").cloned().unwrap_or(entry) } else { entry };
@@ -139,8 +145,10 @@ impl AnnotationSet {
                     .iter()
                     .position(|(_, l)| *l == label)
                     .ok_or_else(|| fmt(format!("{name}: unknown keypoint label {label:?}")))?;
-                let x = v.get("x").and_then(|x| x.as_f64()).ok_or_else(|| fmt(format!("{name}: keypoint without x")))?;
-                let y = v.get("y").and_then(|y| y.as_f64()).ok_or_else(|| fmt(format!("{name}: keypoint without y")))?;
+                let x =
+                    v.get("x").and_then(|x| x.as_f64()).ok_or_else(|| fmt(format!("{name}: keypoint without x")))?;
+                let y =
+                    v.get("y").and_then(|y| y.as_f64()).ok_or_else(|| fmt(format!("{name}: keypoint without y")))?;
                 kps[k] = [x / 100.0 * f64::from(w), y / 100.0 * f64::from(h), 1.0];
             }
             images.push(Annotation { name, keypoints: kps, bbox: None });

@@ -88,7 +88,11 @@ fn nearest_visible(verts: &[[f64; 2]], visible: &[bool], p: [f64; 2]) -> Option<
 ///
 /// # Errors
 /// Instances with different vertex counts, or no instance matching the annotations.
-pub fn keypoint_transfer_pck(instances: &[ProjectedInstance], ann: &AnnotationSet, cfg: &PckConfig) -> Result<PckReport> {
+pub fn keypoint_transfer_pck(
+    instances: &[ProjectedInstance],
+    ann: &AnnotationSet,
+    cfg: &PckConfig,
+) -> Result<PckReport> {
     let pairs: Vec<(&ProjectedInstance, &Annotation)> =
         instances.iter().filter_map(|i| ann.images.iter().find(|a| a.name == i.name).map(|a| (i, a))).collect();
     if pairs.len() < 2 {
@@ -152,7 +156,10 @@ pub fn keypoint_transfer_pck(instances: &[ProjectedInstance], ann: &AnnotationSe
     Ok(PckReport {
         variant: cfg.variant,
         alphas: cfg.alphas.clone(),
-        mean_over_pairs: pair_sum.iter().map(|s| if pair_n == 0 { f64::NAN } else { 100.0 * s / pair_n as f64 }).collect(),
+        mean_over_pairs: pair_sum
+            .iter()
+            .map(|s| if pair_n == 0 { f64::NAN } else { 100.0 * s / pair_n as f64 })
+            .collect(),
         pooled: (0..na).map(|a| pct(hits.iter().map(|h| h[a]).sum(), total)).collect(),
         per_keypoint: (0..nk).map(|k| (0..na).map(|a| pct(hits[k][a], counts[k])).collect()).collect(),
         keypoint_names: ann.keypoint_names.clone(),

@@ -19,7 +19,7 @@ struct Builder {
 
 impl Builder {
     fn push(&mut self, bytes: &[u8], target: Option<u32>, accessor: Value) -> usize {
-        while self.bin.len() % 4 != 0 {
+        while !self.bin.len().is_multiple_of(4) {
             self.bin.push(0);
         }
         let mut view = json!({"buffer": 0, "byteOffset": self.bin.len(), "byteLength": bytes.len()});
@@ -109,9 +109,10 @@ pub fn glb_bytes(mesh: &ExportMesh, generator: &str) -> Result<Vec<u8>> {
         }
         nodes.push(node);
     }
-    let roots: Vec<usize> =
-        std::iter::once(0).chain(mesh.nodes.iter().enumerate().filter(|(_, nd)| nd.parent.is_none()).map(|(i, _)| i + 1)).collect();
-    while b.bin.len() % 4 != 0 {
+    let roots: Vec<usize> = std::iter::once(0)
+        .chain(mesh.nodes.iter().enumerate().filter(|(_, nd)| nd.parent.is_none()).map(|(i, _)| i + 1))
+        .collect();
+    while !b.bin.len().is_multiple_of(4) {
         b.bin.push(0);
     }
     let doc = json!({
@@ -130,7 +131,7 @@ pub fn glb_bytes(mesh: &ExportMesh, generator: &str) -> Result<Vec<u8>> {
         "buffers": [{"byteLength": b.bin.len()}],
     });
     let mut text = serde_json::to_vec(&doc).map_err(|e| CoreError::Format(e.to_string()))?;
-    while text.len() % 4 != 0 {
+    while !text.len().is_multiple_of(4) {
         text.push(b' ');
     }
     let glb = gltf::Glb {

@@ -82,7 +82,14 @@ fn joint_names(model: &ArticulatedModel) -> Vec<String> {
 
 /// Builds the rig nodes from canonical joints `t` (nj), canonical rotations `r` (nb, row
 /// major) and the global transform `g` (scale·rotation, translation).
-fn rig_nodes(model: &ArticulatedModel, t: &[DVec3], r: &[DMat3], g_rot: DMat3, g_scale: f64, g_trans: DVec3) -> Vec<RigNode> {
+fn rig_nodes(
+    model: &ArticulatedModel,
+    t: &[DVec3],
+    r: &[DMat3],
+    g_rot: DMat3,
+    g_scale: f64,
+    g_trans: DVec3,
+) -> Vec<RigNode> {
     let sk = &model.skeleton;
     let nj = sk.num_joints();
     let names = joint_names(model);
@@ -118,7 +125,13 @@ fn rig_nodes(model: &ArticulatedModel, t: &[DVec3], r: &[DMat3], g_rot: DMat3, g
         .collect()
 }
 
-fn assemble(model: &ArticulatedModel, sphere: &SphereMesh, verts: Vec<[f32; 3]>, nodes: Vec<RigNode>, colors: Vec<[f32; 3]>) -> ExportMesh {
+fn assemble(
+    model: &ArticulatedModel,
+    sphere: &SphereMesh,
+    verts: Vec<[f32; 3]>,
+    nodes: Vec<RigNode>,
+    colors: Vec<[f32; 3]>,
+) -> ExportMesh {
     let nb = model.num_parts();
     let v = sphere.num_verts();
     let faces = part_faces(sphere, nb);
@@ -137,16 +150,28 @@ fn assemble(model: &ArticulatedModel, sphere: &SphereMesh, verts: Vec<[f32; 3]>,
 ///
 /// # Errors
 /// Tensor errors.
-pub fn instance_mesh(model: &ArticulatedModel, id: usize, level: u32, colors: Option<Vec<[f32; 3]>>) -> Result<ExportMesh> {
+pub fn instance_mesh(
+    model: &ArticulatedModel,
+    id: usize,
+    level: u32,
+    colors: Option<Vec<[f32; 3]>>,
+) -> Result<ExportMesh> {
     let sphere = SphereMesh::icosphere(level);
     let x = sphere_tensor(&sphere, model.device())?;
     let posed = model.forward(&model.mlp, &[id], &sphere, &x, true, 10)?;
-    let verts: Vec<[f32; 3]> =
-        posed.verts.squeeze(0)?.to_dtype(DType::F32)?.to_vec2::<f32>()?.into_iter().map(|p| [p[0], p[1], p[2]]).collect();
+    let verts: Vec<[f32; 3]> = posed
+        .verts
+        .squeeze(0)?
+        .to_dtype(DType::F32)?
+        .to_vec2::<f32>()?
+        .into_iter()
+        .map(|p| [p[0], p[1], p[2]])
+        .collect();
     let p = &model.instances;
     let theta = p.bone_rot.as_tensor().narrow(0, id, 1)?.broadcast_add(&model.bone_rot_rest.unsqueeze(0)?)?;
     let (t, r) = model.kinematics(&theta)?;
-    let t: Vec<DVec3> = t.squeeze(0)?.to_vec2::<f32>()?.iter().map(|q| DVec3::new(q[0].into(), q[1].into(), q[2].into())).collect();
+    let t: Vec<DVec3> =
+        t.squeeze(0)?.to_vec2::<f32>()?.iter().map(|q| DVec3::new(q[0].into(), q[1].into(), q[2].into())).collect();
     let r: Vec<DMat3> = r.squeeze(0)?.flatten_from(1)?.to_vec2::<f32>()?.iter().map(|m| mat3(m)).collect();
     let grot = euler_to_matrix(&p.global_rot.as_tensor().narrow(0, id, 1)?, "ZXY")?.flatten_all()?.to_vec1::<f32>()?;
     let s = 1.0 + 0.1 * f64::from(p.global_scale.as_tensor().narrow(0, id, 1)?.flatten_all()?.to_vec1::<f32>()?[0]);
@@ -169,7 +194,8 @@ pub fn rest_mesh(model: &ArticulatedModel, level: u32) -> Result<ExportMesh> {
     let nb = model.num_parts();
     let v = sphere.num_verts();
     let parents: Vec<usize> = (0..nb).map(|b| model.skeleton.parents[b + 1]).collect();
-    let tv: Vec<DVec3> = t.squeeze(0)?.to_vec2::<f32>()?.iter().map(|q| DVec3::new(q[0].into(), q[1].into(), q[2].into())).collect();
+    let tv: Vec<DVec3> =
+        t.squeeze(0)?.to_vec2::<f32>()?.iter().map(|q| DVec3::new(q[0].into(), q[1].into(), q[2].into())).collect();
     let rv: Vec<DMat3> = r.squeeze(0)?.flatten_from(1)?.to_vec2::<f32>()?.iter().map(|m| mat3(m)).collect();
     let pv = parts.flatten_to(1)?.to_vec2::<f32>()?;
     let mut verts = Vec::with_capacity(nb * v);
@@ -206,7 +232,12 @@ fn part_colors(parts: usize, per_part: usize) -> Vec<[f32; 3]> {
 pub fn instance_camera(crop: &Crop, distance: Option<f64>) -> Camera {
     let h = crop.side / 2.0;
     let d = distance.unwrap_or(5.0);
-    let w2c = DMat4::from_cols_array_2d(&[[1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 0.0, d, 1.0]]);
+    let w2c = DMat4::from_cols_array_2d(&[
+        [1.0, 0.0, 0.0, 0.0],
+        [0.0, -1.0, 0.0, 0.0],
+        [0.0, 0.0, -1.0, 0.0],
+        [0.0, 0.0, d, 1.0],
+    ]);
     match distance {
         None => Camera::new(Projection::Orthographic, h, h, crop.x0 + h, crop.y0 + h, w2c),
         Some(d) => Camera::new(Projection::Perspective, h * d, h * d, crop.x0 + h, crop.y0 + h, w2c),
@@ -217,7 +248,13 @@ pub fn instance_camera(crop: &Crop, distance: Option<f64>) -> Camera {
 /// projection, unless its mirror vertex is nearer the camera (larger world Z), whose colour
 /// it then takes. `verts` are world positions, `mirror` σV, `rgb` the `size²` crop,
 /// `distance` the camera (see [`crate::to_screen`]).
-pub fn sample_vertex_colors(verts: &[[f32; 3]], mirror: &[u32], rgb: &[f32], size: usize, distance: Option<f64>) -> Vec<[f32; 3]> {
+pub fn sample_vertex_colors(
+    verts: &[[f32; 3]],
+    mirror: &[u32],
+    rgb: &[f32],
+    size: usize,
+    distance: Option<f64>,
+) -> Vec<[f32; 3]> {
     let sample = |p: &[f32; 3]| -> [f32; 3] {
         let k = distance.map_or(1.0, |d| (d / (d - f64::from(p[2]))) as f32);
         let u = (1.0 + k * p[0]) * size as f32 / 2.0 - 0.5;
@@ -247,4 +284,3 @@ pub fn sample_vertex_colors(verts: &[[f32; 3]], mirror: &[u32], rgb: &[f32], siz
         })
         .collect()
 }
-
