@@ -29,6 +29,10 @@ pub struct RunReport {
     pub ious: Vec<f64>,
     /// Mean IoU.
     pub mean_iou: f64,
+    /// Hard-silhouette IoU per image after the instance stages (empty when none ran).
+    pub instance_ious: Vec<f64>,
+    /// Their mean (NaN when none ran).
+    pub mean_instance_iou: f64,
     /// Initial azimuths (degrees).
     pub initial_azimuth_deg: Vec<f64>,
     /// The camera used: `null` = orthographic, a number = perspective at that distance.
@@ -99,6 +103,15 @@ pub fn write(out: &Path, opt: &Optimizer, rec: &Reconstruction, seconds: f64) ->
     let level = opt.config().export_level;
     let masks = render_masks(model, &ids, level, true, size)?;
     let ious: Vec<f64> = masks.iter().zip(&rec.obs.mask_values).map(|(p, g)| mask_iou(p, g)).collect();
+    let instance_ious: Vec<f64> = rec
+        .details
+        .iter()
+        .enumerate()
+        .map(|(i, d)| {
+            let m = artic3d_core::render_masks_with(model, &d.mlp, &[i], level, true, size)?;
+            Ok(mask_iou(&m[0], &rec.obs.mask_values[i]))
+        })
+        .collect::<Result<_, CoreError>>()?;
     let labels = render_part_labels(model, &ids, level, true, size)?;
     for (i, name) in rec.obs.names.iter().enumerate() {
         let rgb = &rec.obs.rgb_values[i];
@@ -126,6 +139,12 @@ pub fn write(out: &Path, opt: &Optimizer, rec: &Reconstruction, seconds: f64) ->
         images: rec.obs.names.clone(),
         ious,
         mean_iou,
+        mean_instance_iou: if instance_ious.is_empty() {
+            f64::NAN
+        } else {
+            instance_ious.iter().sum::<f64>() / instance_ious.len() as f64
+        },
+        instance_ious,
         initial_azimuth_deg: rec.initial_azimuth.iter().map(|a| a.to_degrees()).collect(),
         camera_distance: rec.model.camera_distance,
         stages: rec.stages.clone(),

@@ -143,6 +143,10 @@ pub struct ReconstructConfig {
     pub azimuth_search: AzimuthSearch,
     /// The joint stages, in order.
     pub joint_stages: Vec<StageConfig>,
+    /// The per-instance stages (I1–I3; I3 without its diffusion term for now), run for every
+    /// image after the joint stages. Empty: none (exports then use sampled colours and the
+    /// shared MLPs).
+    pub instance_stages: Vec<StageConfig>,
     /// Icosphere level of exported meshes.
     pub export_level: u32,
     /// The camera: absent = chosen by the initial search among the orthographic camera and
@@ -238,6 +242,59 @@ fn joint_schedule(scale: f64) -> Vec<StageConfig> {
     v
 }
 
+/// The instance schedule of spec §9.1 with iteration counts multiplied by `scale` and the
+/// given mesh levels for I2 and I3.
+fn instance_schedule(scale: f64, texture_level: u32, joint_level: u32) -> Vec<StageConfig> {
+    use Variable::*;
+    let it = |n: usize| ((n as f64 * scale).round() as usize).max(1);
+    vec![
+        StageConfig {
+            name: "I1".into(),
+            vars: vec![InstanceMlp],
+            iters: it(300),
+            lr: 1e-2,
+            mesh_level: 3,
+            deform: true,
+            sigma: 1e-5,
+            weights: w(|l| {
+                l.sil = 0.05;
+                l.instance = 0.1;
+                l.lap = 0.1;
+                l.norm = 0.1;
+            }),
+            ..Default::default()
+        },
+        StageConfig {
+            name: "I2".into(),
+            vars: vec![Texture],
+            iters: it(200),
+            lr: 0.1,
+            mesh_level: texture_level,
+            deform: true,
+            sigma: 1e-5,
+            weights: w(|l| l.text_init = 1.0),
+            ..Default::default()
+        },
+        StageConfig {
+            name: "I3".into(),
+            vars: vec![Texture, InstanceMlp],
+            iters: it(100),
+            lr: 1e-2,
+            mesh_level: joint_level,
+            deform: true,
+            sigma: 1e-5,
+            weights: w(|l| {
+                l.text = 0.1;
+                l.sil = 0.1;
+                l.instance = 1.0;
+                l.lap = 10.0;
+                l.norm = 10.0;
+            }),
+            ..Default::default()
+        },
+    ]
+}
+
 impl ReconstructConfig {
     /// The reference's numbers: 512 px, K = 50, 1000 joint iterations, level-5 regularisers.
     pub fn paper() -> Self {
@@ -250,13 +307,14 @@ impl ReconstructConfig {
             reg_level: 5,
             azimuth_search: AzimuthSearch { iters: 50, ..AzimuthSearch::default() },
             joint_stages: joint_schedule(1.0),
+            instance_stages: instance_schedule(1.0, 5, 4),
             export_level: 4,
             camera_distance: None,
         }
     }
 
-    /// A CPU-friendly preset: 256 px, K = 16, 40 % of the joint iterations, level-3
-    /// regularisers.
+    /// A CPU-friendly preset: 256 px, K = 16, 40 % of the joint iterations and 10 % of the
+    /// instance iterations, level-3 meshes for regularisers and textures.
     pub fn fast() -> Self {
         Self {
             size: 256,
@@ -267,6 +325,7 @@ impl ReconstructConfig {
             reg_level: 3,
             azimuth_search: AzimuthSearch::default(),
             joint_stages: joint_schedule(0.4),
+            instance_stages: instance_schedule(0.1, 3, 3),
             export_level: 3,
             camera_distance: None,
         }
@@ -306,7 +365,7 @@ impl ReconstructConfig {
         if self.feature_grid < 2 {
             return bad("feature_grid must be ≥ 2".into());
         }
-        for s in &self.joint_stages {
+        for s in self.joint_stages.iter().chain(&self.instance_stages) {
             if !(s.lr > 0.0) || !(s.sigma > 0.0) || s.mesh_level > 5 {
                 return bad(format!("stage {}: lr and sigma must be > 0 and mesh_level ≤ 5", s.name));
             }

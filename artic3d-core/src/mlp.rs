@@ -51,6 +51,23 @@ impl PartMlps {
         Ok(Self { hidden_w, hidden_b, out_w, parts })
     }
 
+    /// An independent copy (new variables holding the same values), e.g. an instance's own
+    /// MLPs starting from the shared ones.
+    ///
+    /// # Errors
+    /// Tensor errors.
+    pub fn duplicate(&self) -> Result<Self> {
+        let copy = |v: &Vec<Var>| -> Result<Vec<Var>> {
+            v.iter().map(|x| Ok(Var::from_tensor(&x.as_tensor().copy()?)?)).collect()
+        };
+        Ok(Self {
+            hidden_w: copy(&self.hidden_w)?,
+            hidden_b: copy(&self.hidden_b)?,
+            out_w: copy(&self.out_w)?,
+            parts: self.parts,
+        })
+    }
+
     /// Number of parts.
     pub fn parts(&self) -> usize {
         self.parts

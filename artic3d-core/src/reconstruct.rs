@@ -9,6 +9,8 @@ use rand_chacha::ChaCha8Rng;
 use crate::config::ReconstructConfig;
 use crate::data::{InputImage, Observations};
 use crate::error::{CoreError, Result};
+use crate::instance::{InstanceDetail, refine_instance};
+use crate::mlp::PartMlps;
 use crate::model::{ArticulatedModel, part_faces, sphere_tensor, to_screen};
 use crate::optimize::{Batch, Hooks, StageReport, run_stage};
 use crate::search::search_initial_pose;
@@ -26,10 +28,13 @@ pub struct Reconstruction {
     pub stages: Vec<StageReport>,
     /// The initial azimuth (radians) chosen for each image.
     pub initial_azimuth: Vec<f64>,
+    /// Per-instance MLPs and textures (empty when no instance stages ran).
+    pub details: Vec<InstanceDetail>,
 }
 
 fn hard_fragments(
     model: &ArticulatedModel,
+    mlp: &PartMlps,
     ids: &[usize],
     level: u32,
     deform: bool,
@@ -37,7 +42,7 @@ fn hard_fragments(
 ) -> Result<(Tensor, artic3d_render::Fragments, usize)> {
     let sphere = SphereMesh::icosphere(level);
     let x = sphere_tensor(&sphere, model.device())?;
-    let posed = model.forward(&model.mlp, ids, &sphere, &x, deform, 10)?;
+    let posed = model.forward(mlp, ids, &sphere, &x, deform, 10)?;
     let screen = to_screen(&posed.verts, size, model.camera_distance)?;
     let nb = model.num_parts();
     let faces = Faces::new(part_faces(&sphere, nb), nb * sphere.num_verts())?;
@@ -57,7 +62,22 @@ pub fn render_masks(
     deform: bool,
     size: usize,
 ) -> Result<Vec<Vec<f32>>> {
-    let (_, frags, _) = hard_fragments(model, ids, level, deform, size)?;
+    render_masks_with(model, &model.mlp, ids, level, deform, size)
+}
+
+/// As [`render_masks`] with the part MLPs `mlp` (e.g. an instance's own).
+///
+/// # Errors
+/// Tensor and render errors.
+pub fn render_masks_with(
+    model: &ArticulatedModel,
+    mlp: &PartMlps,
+    ids: &[usize],
+    level: u32,
+    deform: bool,
+    size: usize,
+) -> Result<Vec<Vec<f32>>> {
+    let (_, frags, _) = hard_fragments(model, mlp, ids, level, deform, size)?;
     let cov = coverage_mask(&frags, &Device::Cpu)?;
     Ok(cov.flatten_from(1)?.to_vec2::<f32>()?)
 }
@@ -73,7 +93,7 @@ pub fn render_part_labels(
     deform: bool,
     size: usize,
 ) -> Result<Vec<Vec<Option<u32>>>> {
-    let (_, frags, per_part) = hard_fragments(model, ids, level, deform, size)?;
+    let (_, frags, per_part) = hard_fragments(model, &model.mlp, ids, level, deform, size)?;
     let k = frags.settings().faces_per_pixel;
     let per_image = size * size * k;
     Ok(frags
@@ -136,5 +156,22 @@ pub fn reconstruct(
         }
         stages.push(run_stage(&mut model, stage, &batch, &mut rng, hooks)?);
     }
-    Ok(Reconstruction { model, obs, stages, initial_azimuth: azimuth })
+    let mut details = Vec::new();
+    if !cfg.instance_stages.is_empty() {
+        for id in 0..n {
+            let (d, r) = refine_instance(
+                &model,
+                &obs,
+                id,
+                &cfg.instance_stages,
+                cfg.faces_per_pixel,
+                cfg.reg_level,
+                &mut rng,
+                hooks,
+            )?;
+            details.push(d);
+            stages.extend(r);
+        }
+    }
+    Ok(Reconstruction { model, obs, stages, initial_azimuth: azimuth, details })
 }

@@ -122,6 +122,9 @@ pub struct Asset {
     pub positions: Vec<Vec3>,
     /// Texture coordinates (0, 0 where the primitive has none).
     pub uvs: Vec<[f32; 2]>,
+    /// Per-vertex colours (`COLOR_0`, linear RGB; white where the file has none). glTF
+    /// multiplies them with the material's base colour.
+    pub colors: Vec<[f32; 3]>,
     /// Joint indices into the piece's skin, 4 per vertex.
     pub joints: Vec<[u16; 4]>,
     /// Skin weights, 4 per vertex (zeros for unskinned vertices).
@@ -251,6 +254,7 @@ impl Asset {
         let mut asset = Asset {
             positions: Vec::new(),
             uvs: Vec::new(),
+            colors: Vec::new(),
             joints: Vec::new(),
             weights: Vec::new(),
             faces: Vec::new(),
@@ -294,6 +298,8 @@ impl Asset {
         let n = self.positions.len() - first;
         let uvs: Vec<[f32; 2]> = reader.read_tex_coords(0).map(|t| t.into_f32().collect()).unwrap_or_default();
         self.uvs.extend((0..n).map(|i| uvs.get(i).copied().unwrap_or([0.0, 0.0])));
+        let colors: Vec<[f32; 3]> = reader.read_colors(0).map(|c| c.into_rgb_f32().collect()).unwrap_or_default();
+        self.colors.extend((0..n).map(|i| colors.get(i).copied().unwrap_or([1.0; 3])));
         let joints: Vec<[u16; 4]> = reader.read_joints(0).map(|j| j.into_u16().collect()).unwrap_or_default();
         let weights: Vec<[f32; 4]> = reader.read_weights(0).map(|w| w.into_f32().collect()).unwrap_or_default();
         let skin = node.skin().map(|s| s.index()).filter(|_| joints.len() == n && weights.len() == n);
@@ -426,12 +432,15 @@ impl Asset {
         names
     }
 
-    /// Per-vertex base colour (material factor × texture at the vertex UV), linear RGB.
+    /// Per-vertex base colour (material factor × texture at the vertex UV × `COLOR_0`),
+    /// linear RGB.
     pub fn vertex_colors(&self) -> Vec<[f32; 3]> {
         let mut out = vec![[0.8f32; 3]; self.positions.len()];
         for (f, tri) in self.faces.iter().enumerate() {
             for &v in tri {
-                out[v as usize] = self.color_at(f, self.uvs[v as usize]);
+                let c = self.color_at(f, self.uvs[v as usize]);
+                let k = self.colors[v as usize];
+                out[v as usize] = [c[0] * k[0], c[1] * k[1], c[2] * k[2]];
             }
         }
         out

@@ -53,14 +53,19 @@ pub fn shade_textured(
         let wts = [bs[0] / z[0], bs[1] / z[1], bs[2] / z[2]];
         let sum = (wts[0] + wts[1] + wts[2]).max(1e-20);
         let mut uv = [0.0f32; 2];
+        let mut vc = [0.0f32; 3];
         for j in 0..3 {
             let t = asset.uvs[tri[j] as usize];
             uv[0] += wts[j] / sum * t[0];
             uv[1] += wts[j] / sum * t[1];
+            let k = asset.colors.get(tri[j] as usize).copied().unwrap_or([1.0; 3]);
+            for ch in 0..3 {
+                vc[ch] += wts[j] / sum * k[ch];
+            }
         }
         let col = asset.color_at(f as usize, uv);
         for ch in 0..3 {
-            rgb[p * 3 + ch] = (col[ch] * lambert).clamp(0.0, 1.0);
+            rgb[p * 3 + ch] = (col[ch] * vc[ch] * lambert).clamp(0.0, 1.0);
         }
     }
 }
