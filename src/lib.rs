@@ -8,12 +8,15 @@
 //! | module | crate | what works today |
 //! |---|---|---|
 //! | [`render`] | `artic3d-render` | differentiable rasterizer (soft silhouette, layered RGB), hard render, cameras, glTF loading and skinning, dataset synthesis |
-//! | [`core`] | `artic3d-core` | not yet implemented (articulated model, losses, optimisation) |
-//! | [`skeleton`] | `artic3d-skeleton` | not yet implemented (skeleton type and discovery) |
+//! | [`core`] | `artic3d-core` | articulated model, losses, joint and instance stages, exports, evaluation |
+//! | [`skeleton`] | `artic3d-skeleton` | skeleton type, JSON, validation, symmetry (discovery: not yet) |
 //! | [`diffusion`] | `artic3d-diffusion` | not yet implemented (SD 2.1, DINO, CLIP, DASS) |
 //!
-//! The `artic3d` binary (feature `cli`, on by default) offers `artic3d synth` and
-//! `artic3d render`; see the README.
+//! The facade itself holds the embeddable entry point [`Optimizer`] (a builder:
+//! images, masks, skeleton, config, seed, device, progress callback, cancel flag →
+//! [`Reconstruction`]), the run-folder layout ([`run_folder`]) and the evaluation of a run
+//! folder ([`evaluate`]). The `artic3d` binary (feature `cli`, on by default) offers
+//! `artic3d reconstruct`, `eval`, `synth` and `render`; see the README.
 //!
 //! ## Features
 //! - `cli` (default): the command-line program.

@@ -131,6 +131,7 @@ pub fn write(out: &Path, opt: &Optimizer, rec: &Reconstruction, seconds: f64) ->
         std::fs::rename(&tmp, &path).map_err(io(&path))?;
     }
     write_meshes(out, rec, level)?;
+    write_parameters(&out.join("model.safetensors"), rec)?;
     let mean_iou = if ious.is_empty() { 0.0 } else { ious.iter().sum::<f64>() / ious.len() as f64 };
     let report = RunReport {
         version: RUN_FORMAT_VERSION,
@@ -214,4 +215,27 @@ fn write_meshes(out: &Path, rec: &Reconstruction, level: u32) -> Result<(), Core
         write_atomic(&inst.join(format!("{name}.json")), json.as_bytes())?;
     }
     Ok(())
+}
+
+/// All optimised parameters as safetensors: the shared model (`part_codes`,
+/// `bone_rot_rest`, `mlp.{layer}.*`), the per-instance pose (`global_rot`, `global_trans`,
+/// `global_scale`, `bone_rot`) and, after the instance stages, `instance.{i}.texture` and
+/// `instance.{i}.mlp.{layer}.*`.
+fn write_parameters(path: &Path, rec: &Reconstruction) -> Result<(), CoreError> {
+    let m = &rec.model;
+    let mut map: std::collections::HashMap<String, candle_core::Tensor> = std::collections::HashMap::new();
+    map.insert("part_codes".into(), m.part_codes.as_tensor().clone());
+    map.insert("bone_rot_rest".into(), m.bone_rot_rest.clone());
+    map.insert("global_rot".into(), m.instances.global_rot.as_tensor().clone());
+    map.insert("global_trans".into(), m.instances.global_trans.as_tensor().clone());
+    map.insert("global_scale".into(), m.instances.global_scale.as_tensor().clone());
+    map.insert("bone_rot".into(), m.instances.bone_rot.as_tensor().clone());
+    map.extend(m.mlp.named());
+    for (i, d) in rec.details.iter().enumerate() {
+        map.insert(format!("instance.{i}.texture"), d.texture.as_tensor().clone());
+        map.extend(d.mlp.named().into_iter().map(|(k, v)| (format!("instance.{i}.{k}"), v)));
+    }
+    let tmp = path.with_extension("safetensors.tmp");
+    candle_core::safetensors::save(&map, &tmp)?;
+    std::fs::rename(&tmp, path).map_err(|source| CoreError::Io { path: path.to_path_buf(), source })
 }

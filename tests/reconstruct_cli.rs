@@ -45,8 +45,9 @@ fn tiny_config(dir: &Path) -> PathBuf {
     cfg.azimuth_search.tilts = vec![0.0];
     cfg.azimuth_search.iters = 3;
     cfg.azimuth_search.size = 32;
-    for s in &mut cfg.joint_stages {
+    for s in cfg.joint_stages.iter_mut().chain(cfg.instance_stages.iter_mut()) {
         s.iters = 2;
+        s.mesh_level = s.mesh_level.min(2);
     }
     let path = dir.join("tiny.toml");
     std::fs::write(&path, artic3d::run_folder::config_to_toml(&cfg, 0).unwrap()).unwrap();
@@ -77,13 +78,16 @@ fn writes_a_complete_run_folder() {
     let out = reconstruct(&dir, &["--config", cfg.to_str().unwrap(), "--seed", "3"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let run = dir.join("run");
-    for f in ["run.toml", "skeleton.json", "report.json", "shared.glb"] {
+    for f in ["run.toml", "skeleton.json", "report.json", "shared.glb", "model.safetensors"] {
         assert!(run.join(f).is_file(), "missing {f}");
     }
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("report.json")).unwrap()).unwrap();
     assert_eq!(report["images"].as_array().unwrap().len(), 3);
     assert!(report["stages"].as_array().unwrap().len() >= 9);
+    let params = candle_core::safetensors::load(run.join("model.safetensors"), &candle_core::Device::Cpu).unwrap();
+    assert_eq!(params["bone_rot"].dims(), &[3, 16, 3]);
+    assert!(params.contains_key("instance.2.texture"));
     let mut glbs = vec![run.join("shared.glb")];
     let mut counts = Vec::new();
     for i in 0..3 {
