@@ -191,6 +191,17 @@ pub fn run_stage(
         let stop_at = if wts.sil > 0.0 { j % 10 } else { 10 };
         let posed = model.forward(&model.mlp, &batch.ids, &sphere, &x, stage.deform, stop_at)?;
         let mut terms: Vec<(&str, f64, Tensor)> = Vec::new();
+        // A diverged parameter shows up here first; stop before the losses see it.
+        if posed.verts.abs()?.max_all()?.to_dtype(DType::F32)?.to_scalar::<f32>()?.is_nan()
+            || !posed.verts.sum_all()?.to_dtype(DType::F32)?.to_scalar::<f32>()?.is_finite()
+        {
+            last_good.restore()?;
+            return Err(CoreError::NonFinite {
+                stage: stage.name.clone(),
+                iteration: j,
+                loss: "vertex positions".into(),
+            });
+        }
         let screen = to_screen(&posed.verts, size, model.camera_distance)?;
         if wts.sil > 0.0 {
             let settings = RasterSettings::for_sigma(size, size, batch.faces_per_pixel, sigma)
@@ -237,7 +248,6 @@ pub fn run_stage(
                 terms.push(("inflat", wts.inflat, inflation_loss(&part0, part_topo)?));
             }
         }
-        let _ = DType::F32;
         let mut total: Option<Tensor> = None;
         let mut values = BTreeMap::new();
         let mut total_value = 0.0;

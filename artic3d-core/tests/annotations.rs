@@ -33,8 +33,11 @@ fn lassie_and_e_lassie_csvs() {
     let e = AnnotationSet::from_lassie_csv(&elassie, true, &sizes).unwrap();
     assert_eq!(e.images[0].keypoints[4], [100.0, 25.0, 1.0]);
     // Unknown labels and images without a size are errors.
-    let bad = write("bad.csv", "id,kps\n7,\"[{\"\"x\"\": 1, \"\"y\"\": 1, \"\"keypointlabels\"\": [\"\"Horn\"\"]}]\"\n");
-    assert!(AnnotationSet::from_lassie_csv(&bad, false, &sizes).unwrap_err().to_string().contains("unknown keypoint label"));
+    let bad =
+        write("bad.csv", "id,kps\n7,\"[{\"\"x\"\": 1, \"\"y\"\": 1, \"\"keypointlabels\"\": [\"\"Horn\"\"]}]\"\n");
+    assert!(
+        AnnotationSet::from_lassie_csv(&bad, false, &sizes).unwrap_err().to_string().contains("unknown keypoint label")
+    );
     let nosize = write("nosize.csv", "id,kps\n8,[]\n");
     assert!(AnnotationSet::from_lassie_csv(&nosize, false, &sizes).unwrap_err().to_string().contains("no image size"));
 }

@@ -22,8 +22,9 @@ fn sampling_is_bilinear_then_sigmoid_then_symmetric() {
     let pts = [[0.3f32, 0.2, 0.9], [-0.3, 0.2, 0.9], [0.1, -0.7, 0.4]];
     let sampler = UvSampler::new(&pts, 1, &dev).unwrap();
     // A smooth logit image: value = 0.01·col − 0.02·row (+ channel offsets).
-    let logits: Vec<f64> =
-        (0..t * t).flat_map(|p| (0..3).map(move |c| 0.01 * (p % t) as f64 - 0.02 * (p / t) as f64 + 0.1 * c as f64)).collect();
+    let logits: Vec<f64> = (0..t * t)
+        .flat_map(|p| (0..3).map(move |c| 0.01 * (p % t) as f64 - 0.02 * (p / t) as f64 + 0.1 * c as f64))
+        .collect();
     let logits = Var::from_tensor(&Tensor::from_vec(logits, (t * t, 3), &dev).unwrap()).unwrap();
     let identity = Tensor::new(&[0u32, 1, 2], &dev).unwrap();
     let got = sampler.colors(logits.as_tensor(), &identity).unwrap().to_vec2::<f64>().unwrap();

@@ -1,0 +1,85 @@
+//! Runs that go wrong: a diverged parameter gives a typed error (no panic) with the
+//! parameters restored, cancellation stops a run, and progress is reported.
+
+use std::sync::Mutex;
+use std::sync::atomic::AtomicBool;
+
+use artic3d_core::{
+    ArticulatedModel, Batch, CoreError, Hooks, InputImage, Observations, ReconstructConfig, StageConfig, run_stage,
+};
+use artic3d_skeleton::Skeleton;
+use candle_core::{Device, Tensor};
+use rand::SeedableRng;
+
+fn setup() -> (Skeleton, Vec<InputImage>) {
+    let sk = Skeleton::new(
+        vec![[0.0, 0.0, 0.0], [0.0, -0.2, 0.1], [0.0, -0.2, -0.1]],
+        vec![0, 0, 0],
+        vec![0, 0],
+        vec![0.3, 0.3],
+        vec![1.2, 1.2],
+    )
+    .unwrap();
+    let size = 48u32;
+    let mask: Vec<f32> = (0..size * size)
+        .map(|p| if (12..36).contains(&(p % size)) && (16..32).contains(&(p / size)) { 1.0 } else { 0.0 })
+        .collect();
+    let img =
+        InputImage { name: "a".into(), rgb: vec![0.5; (size * size * 3) as usize], mask, width: size, height: size };
+    (sk, vec![img.clone(), InputImage { name: "b".into(), ..img }])
+}
+
+#[test]
+fn diverged_parameters_give_a_typed_error_and_are_restored() {
+    let (sk, inputs) = setup();
+    let dev = Device::Cpu;
+    let obs = Observations::new(&inputs, 48, 1.25, 16, &dev).unwrap();
+    let mut model = ArticulatedModel::new(&sk, 2, &[0.0, 0.0], 1.1, 0, &dev).unwrap();
+    let bad = Tensor::new(&[[f32::NAN, 0.0], [0.0, 0.0]], &dev).unwrap();
+    model.instances.global_trans.set(&bad).unwrap();
+    let stage = StageConfig {
+        name: "G".into(),
+        vars: vec![artic3d_core::Variable::GlobalPose],
+        iters: 3,
+        ..Default::default()
+    };
+    let mut stage = stage;
+    stage.weights.feat = 1.0;
+    stage.weights.sil = 1.0;
+    let batch = Batch { ids: vec![0, 1], images: vec![0, 1], obs: &obs, faces_per_pixel: 4, reg_level: 1 };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let err = run_stage(&mut model, &stage, &batch, &mut rng, Hooks::default()).unwrap_err();
+    assert!(matches!(err, CoreError::NonFinite { iteration: 0, .. }), "{err}");
+    assert!(err.to_string().contains("stage G"));
+    // The untouched instance keeps its values.
+    let t = model.instances.global_trans.as_tensor().to_vec2::<f32>().unwrap();
+    assert_eq!(t[1], [0.0, 0.0]);
+}
+
+#[test]
+fn cancellation_and_progress() {
+    let (sk, inputs) = setup();
+    let dev = Device::Cpu;
+    let mut cfg = ReconstructConfig::fast();
+    cfg.size = 48;
+    cfg.feature_grid = 16;
+    cfg.azimuth_search.candidates = 0;
+    cfg.instance_stages.clear();
+    for s in &mut cfg.joint_stages {
+        s.iters = 2;
+        s.mesh_level = 1;
+    }
+    cfg.reg_level = 1;
+    let seen = Mutex::new(Vec::new());
+    let progress = |p: &artic3d_core::Progress<'_>| seen.lock().unwrap().push((p.stage.to_string(), p.iter));
+    let rec = artic3d_core::reconstruct(&inputs, &sk, &cfg, 0, &dev, Hooks { progress: Some(&progress), cancel: None })
+        .unwrap();
+    assert_eq!(rec.stages.len(), 9);
+    let seen = seen.into_inner().unwrap();
+    assert_eq!(seen.len(), 18);
+    assert_eq!(seen[0], ("G".to_string(), 1));
+    let cancel = AtomicBool::new(true);
+    let err = artic3d_core::reconstruct(&inputs, &sk, &cfg, 0, &dev, Hooks { progress: None, cancel: Some(&cancel) })
+        .unwrap_err();
+    assert!(matches!(err, CoreError::Cancelled));
+}
