@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use artic3d_core::export::{glb_bytes, instance_camera, instance_mesh, rest_mesh, sample_vertex_colors, write_obj};
+use artic3d_core::export::{PART_COLORS, glb_bytes, instance_camera, instance_mesh, rest_mesh, sample_vertex_colors, write_obj};
 use artic3d_core::{
     CoreError, ReconstructConfig, Reconstruction, SphereMesh, mask_iou, render_masks, render_part_labels,
 };
@@ -73,7 +73,7 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CoreError> {
     std::fs::rename(&tmp, path).map_err(io)
 }
 
-const PART_COLORS: [[f32; 3]; 8] = [
+8] = [
     [0.90, 0.10, 0.10],
     [0.10, 0.70, 0.20],
     [0.15, 0.35, 0.95],

@@ -7,4 +7,4 @@ mod rig;
 
 pub use glb::glb_bytes;
 pub use obj::write_obj;
-pub use rig::{ExportMesh, RigNode, instance_camera, instance_mesh, rest_mesh, sample_vertex_colors};
+pub use rig::{ExportMesh, PART_COLORS, RigNode, instance_camera, instance_mesh, rest_mesh, sample_vertex_colors};

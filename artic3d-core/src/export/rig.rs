@@ -211,19 +211,21 @@ pub fn rest_mesh(model: &ArticulatedModel, level: u32) -> Result<ExportMesh> {
     Ok(assemble(model, &sphere, verts, nodes, part_colors(nb, v)))
 }
 
-/// The fixed part-colour table, one colour per vertex.
+/// The part-colour table (part `b` gets `PART_COLORS[b % 8]`), for visualisations.
+pub const PART_COLORS: [[f32; 3]; 8] = [
+    [0.90, 0.10, 0.10],
+    [0.10, 0.70, 0.20],
+    [0.15, 0.35, 0.95],
+    [0.95, 0.75, 0.10],
+    [0.75, 0.20, 0.85],
+    [0.10, 0.80, 0.85],
+    [0.95, 0.50, 0.15],
+    [0.55, 0.55, 0.55],
+];
+
+/// The part colours, one per vertex.
 fn part_colors(parts: usize, per_part: usize) -> Vec<[f32; 3]> {
-    const T: [[f32; 3]; 8] = [
-        [0.90, 0.10, 0.10],
-        [0.10, 0.70, 0.20],
-        [0.15, 0.35, 0.95],
-        [0.95, 0.75, 0.10],
-        [0.75, 0.20, 0.85],
-        [0.10, 0.80, 0.85],
-        [0.95, 0.50, 0.15],
-        [0.55, 0.55, 0.55],
-    ];
-    (0..parts * per_part).map(|k| T[(k / per_part) % T.len()]).collect()
+    (0..parts * per_part).map(|k| PART_COLORS[(k / per_part) % PART_COLORS.len()]).collect()
 }
 
 /// The camera of an instance in input-image pixels: the model's view of the crop
