@@ -3,7 +3,9 @@
 
 use std::path::Path;
 
-use artic3d_core::export::{PART_COLORS, glb_bytes, instance_camera, instance_mesh, rest_mesh, sample_vertex_colors, write_obj};
+use artic3d_core::export::{
+    PART_COLORS, glb_bytes, instance_camera, instance_mesh, rest_mesh, sample_vertex_colors, write_obj,
+};
 use artic3d_core::{
     CoreError, ReconstructConfig, Reconstruction, SphereMesh, mask_iou, render_masks, render_part_labels,
 };
@@ -72,17 +74,6 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CoreError> {
     std::fs::write(&tmp, bytes).map_err(io)?;
     std::fs::rename(&tmp, path).map_err(io)
 }
-
-8] = [
-    [0.90, 0.10, 0.10],
-    [0.10, 0.70, 0.20],
-    [0.15, 0.35, 0.95],
-    [0.95, 0.75, 0.10],
-    [0.75, 0.20, 0.85],
-    [0.10, 0.80, 0.85],
-    [0.95, 0.50, 0.15],
-    [0.55, 0.55, 0.55],
-];
 
 /// Writes the run folder and returns the report.
 ///
