@@ -22,6 +22,7 @@ mod reconstruct;
 mod search;
 mod sphere;
 mod texture;
+mod twins;
 
 pub use config::{AzimuthSearch, LossWeights, ReconstructConfig, StageConfig, Variable};
 pub use data::{Crop, InputImage, MIN_IMAGE_SIDE, Observations, downsample_mask, mask_crop, read_collection, resample};
@@ -36,3 +37,4 @@ pub use optimize::{Batch, Hooks, Progress, StageReport, recentre_rest_pose, run_
 pub use reconstruct::{Reconstruction, reconstruct, render_masks, render_masks_with, render_part_labels};
 pub use sphere::SphereMesh;
 pub use texture::{TEXTURE_SIZE, UvSampler, blank_texture, sphere_uv};
+pub use twins::twin_params;
