@@ -96,6 +96,9 @@ fn writes_a_complete_run_folder() {
             assert!(run.join("instances").join(format!("{name}.{ext}")).is_file(), "missing {name}.{ext}");
         }
         assert!(run.join("renders").join(format!("{name}_overlay.png")).is_file());
+        for az in [0, 90, 180, 270] {
+            assert!(run.join("renders").join(format!("{name}_view_{az:03}.png")).is_file(), "missing view {az}");
+        }
         let glb = run.join("instances").join(format!("{name}.glb"));
         let doc = gltf::Gltf::open(&glb).unwrap();
         let skin = doc.skins().next().expect("a skin");
