@@ -180,14 +180,24 @@ fn write_meshes(out: &Path, rec: &Reconstruction, level: u32) -> Result<(), Core
     let sc = model.instances.global_scale.as_tensor().to_vec2::<f32>()?;
     let br = model.instances.bone_rot.as_tensor().to_vec3::<f32>()?;
     for (i, name) in rec.obs.names.iter().enumerate() {
-        let plain = instance_mesh(model, i, level, None)?;
-        let colors = sample_vertex_colors(
-            &plain.positions,
-            &mirror,
-            &rec.obs.rgb_values[i],
-            rec.obs.size,
-            model.camera_distance,
-        );
+        // After the instance stages: the instance's own MLPs and UV texture; before them, the
+        // shared shape with colours sampled from the image (spec §6 sample mode).
+        let detail = rec.details.get(i);
+        let plain = instance_mesh(model, detail.map_or(&model.mlp, |d| &d.mlp), i, level, None)?;
+        let colors = match detail {
+            Some(d) => {
+                let sampler = artic3d_core::UvSampler::new(&sphere.verts, model.num_parts(), model.device())?;
+                let c = sampler.colors(d.texture.as_tensor(), &model.mirror_indices(&sphere)?)?;
+                c.to_vec2::<f32>()?.into_iter().map(|c| [c[0], c[1], c[2]]).collect()
+            }
+            None => sample_vertex_colors(
+                &plain.positions,
+                &mirror,
+                &rec.obs.rgb_values[i],
+                rec.obs.size,
+                model.camera_distance,
+            ),
+        };
         let mesh = artic3d_core::export::ExportMesh { colors, ..plain };
         write_atomic(&inst.join(format!("{name}.glb")), &glb_bytes(&mesh, generator)?)?;
         write_novel_views(&out.join("renders"), name, &mesh)?;

@@ -19,7 +19,7 @@ use crate::losses::{
     texture_loss,
 };
 use crate::mlp::{FIRST_INSTANCE_LAYER, MLP_LAYERS, PartMlps};
-use crate::model::{ArticulatedModel, part_faces, sphere_tensor, to_screen};
+use crate::model::{ArticulatedModel, part_faces, sphere_tensor, to_screen, vec3_rows};
 use crate::optimize::{Hooks, Progress, StageReport};
 use crate::sphere::SphereMesh;
 use crate::texture::{UvSampler, blank_texture};
@@ -146,14 +146,7 @@ pub fn refine_instance(
                 let sampler = UvSampler::new(&sphere.verts, nb, &dev)?;
                 let colors = sampler.colors(detail.texture.as_tensor(), &mirror)?;
                 if w.text_init > 0.0 {
-                    let pv: Vec<[f32; 3]> = posed
-                        .verts
-                        .squeeze(0)?
-                        .to_dtype(DType::F32)?
-                        .to_vec2::<f32>()?
-                        .into_iter()
-                        .map(|p| [p[0], p[1], p[2]])
-                        .collect();
+                    let pv = vec3_rows(&posed.verts)?;
                     let target = sample_vertex_colors(&pv, &mirror_v, &obs.rgb_values[id], size, model.camera_distance);
                     let t = Tensor::from_vec(target.concat(), (pv.len(), 3), &dev)?;
                     terms.push(("text_init", w.text_init, texture_init_loss(&colors, &t)?));

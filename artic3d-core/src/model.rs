@@ -338,3 +338,12 @@ pub fn part_faces(sphere: &SphereMesh, parts: usize) -> Vec<[u32; 3]> {
         .flat_map(|b| sphere.faces.iter().map(move |f| [f[0] + b * v, f[1] + b * v, f[2] + b * v]))
         .collect()
 }
+
+/// The rows of a `[1, V, 3]` or `[V, 3]` tensor as `f32` triples.
+///
+/// # Errors
+/// Shape errors.
+pub(crate) fn vec3_rows(t: &Tensor) -> Result<Vec<[f32; 3]>> {
+    let t = if t.rank() == 3 { t.squeeze(0)? } else { t.clone() };
+    Ok(t.to_dtype(DType::F32)?.to_vec2::<f32>()?.into_iter().map(|p| [p[0], p[1], p[2]]).collect())
+}

@@ -1,11 +1,10 @@
 use artic3d_render::{Camera, Projection};
-use candle_core::DType;
 use glam::{DMat3, DMat4, DQuat, DVec3};
 
 use crate::data::Crop;
 use crate::error::Result;
 use crate::euler::euler_to_matrix;
-use crate::model::{ArticulatedModel, part_faces, sphere_tensor};
+use crate::model::{ArticulatedModel, part_faces, sphere_tensor, vec3_rows};
 use crate::sphere::SphereMesh;
 
 /// One joint node of an exported rig.
@@ -145,28 +144,23 @@ fn assemble(
     }
 }
 
-/// Instance `id` posed as in its image, in world coordinates, at `level` with the full MLP.
-/// `colors` gives one colour per vertex (or part colours when `None`).
+/// Instance `id` posed as in its image, in world coordinates, at `level` with the full MLP
+/// `mlp` (the shared one, or the instance's own). `colors` gives one colour per vertex (or
+/// part colours when `None`).
 ///
 /// # Errors
 /// Tensor errors.
 pub fn instance_mesh(
     model: &ArticulatedModel,
+    mlp: &crate::PartMlps,
     id: usize,
     level: u32,
     colors: Option<Vec<[f32; 3]>>,
 ) -> Result<ExportMesh> {
     let sphere = SphereMesh::icosphere(level);
     let x = sphere_tensor(&sphere, model.device())?;
-    let posed = model.forward(&model.mlp, &[id], &sphere, &x, true, 10)?;
-    let verts: Vec<[f32; 3]> = posed
-        .verts
-        .squeeze(0)?
-        .to_dtype(DType::F32)?
-        .to_vec2::<f32>()?
-        .into_iter()
-        .map(|p| [p[0], p[1], p[2]])
-        .collect();
+    let posed = model.forward(mlp, &[id], &sphere, &x, true, 10)?;
+    let verts = vec3_rows(&posed.verts)?;
     let p = &model.instances;
     let theta = p.bone_rot.as_tensor().narrow(0, id, 1)?.broadcast_add(&model.bone_rot_rest.unsqueeze(0)?)?;
     let (t, r) = model.kinematics(&theta)?;
