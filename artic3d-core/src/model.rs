@@ -218,7 +218,6 @@ impl ArticulatedModel {
     /// `h_b · (2·clip(c0, .05, 1.5), clip(c1, 1, 2), 2·clip(c0, .05, 1.5))`, rotated by R_init.
     fn part_surfaces_with(&self, x: &Tensor, codes: &Tensor, deform: Option<(&PartMlps, usize)>) -> Result<Tensor> {
         let nb = self.num_parts();
-        let v = x.dim(0)?;
         let base = x.unsqueeze(0)?.repeat((nb, 1, 1))?;
         let y = match deform {
             Some((mlp, stop)) => (&base + mlp.forward(&x.unsqueeze(0)?, stop)?)?,
@@ -229,7 +228,6 @@ impl ArticulatedModel {
         let h = Tensor::new(self.half_len.as_slice(), &self.device)?;
         let scale = Tensor::stack(&[&a, &e, &a], 1)?.broadcast_mul(&h.unsqueeze(1)?)?; // [nb, 3]
         let y = y.broadcast_mul(&scale.unsqueeze(1)?)?;
-        let _ = v;
         Ok(y.matmul(&self.r_init.transpose(1, 2)?)?)
     }
 

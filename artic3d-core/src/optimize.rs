@@ -176,6 +176,7 @@ pub fn run_stage(
     let size = batch.obs.size;
     let joint_mirror =
         Tensor::new(model.skeleton.joint_mirror().iter().map(|&i| i as u32).collect::<Vec<_>>().as_slice(), &dev)?;
+    let batch_ids = Tensor::new(batch.ids.iter().map(|&i| i as u32).collect::<Vec<_>>().as_slice(), &dev)?;
     let mut sigma = stage.sigma;
     let mut report = StageReport { name: stage.name.clone(), ..Default::default() };
     let mut last_good = Snapshot::take(&vars)?;
@@ -219,10 +220,7 @@ pub fn run_stage(
             terms.push(("can_prior", wts.can_prior, canonical_prior_loss(&posed.joints_can, &joint_mirror)?));
         }
         if wts.global_prior > 0.0 {
-            let g = model.instances.global_rot.as_tensor().index_select(
-                &Tensor::new(batch.ids.iter().map(|&i| i as u32).collect::<Vec<_>>().as_slice(), &dev)?,
-                0,
-            )?;
+            let g = model.instances.global_rot.as_tensor().index_select(&batch_ids, 0)?;
             terms.push(("global_prior", wts.global_prior, global_prior_loss(&g)?));
         }
         if wts.pose_prior > 0.0 {

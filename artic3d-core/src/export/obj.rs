@@ -32,11 +32,10 @@ pub fn write_obj(mesh: &ExportMesh, dir: &Path, stem: &str) -> Result<()> {
     for (fi, f) in mesh.faces.iter().enumerate() {
         let (cx, cy) = (fi % cells * CELL, fi / cells * CELL);
         let corners = [(lo, lo), (hi, lo), (lo, hi)];
-        for (c, &(x, y)) in corners.iter().enumerate() {
+        for &(x, y) in &corners {
             let u = (cx as f32 + x) / side as f32;
             let v = 1.0 - (cy as f32 + y) / side as f32;
             let _ = writeln!(obj, "vt {u} {v}");
-            let _ = c;
         }
         // Fill the cell: texel (i, j) at barycentric position of its centre, clamped.
         for ty in 0..CELL {

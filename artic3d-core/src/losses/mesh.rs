@@ -8,7 +8,6 @@ use crate::error::Result;
 /// the face pairs across each interior edge.
 #[derive(Clone, Debug)]
 pub struct MeshTopology {
-    num_verts: usize,
     edge_src: Tensor,
     edge_dst: Tensor,
     inv_degree: Tensor,
@@ -49,7 +48,6 @@ impl MeshTopology {
         let inv: Vec<f32> = deg.iter().map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 }).collect();
         let corner = |c: usize| Tensor::new(faces.iter().map(|f| f[c]).collect::<Vec<_>>().as_slice(), device);
         Ok(Self {
-            num_verts,
             edge_src: Tensor::new(src.as_slice(), device)?,
             edge_dst: Tensor::new(dst.as_slice(), device)?,
             inv_degree: Tensor::from_vec(inv, (1, num_verts, 1), device)?,
@@ -88,7 +86,6 @@ pub fn laplacian_loss(verts: &Tensor, topo: &MeshTopology) -> Result<Tensor> {
     let sum = verts.zeros_like()?.index_add(&topo.edge_dst, &neighbours, 1)?;
     let lap = (sum.broadcast_mul(&topo.inv_degree.to_dtype(verts.dtype())?)? - verts)?;
     let norm = (lap.sqr()?.sum(D::Minus1)? + 1e-12)?.sqrt()?;
-    let _ = topo.num_verts;
     Ok(norm.mean_all()?)
 }
 
