@@ -174,7 +174,10 @@ fn write_meshes(out: &Path, rec: &Reconstruction, level: u32) -> Result<(), Core
     let generator = concat!("artic3d ", env!("CARGO_PKG_VERSION"));
     write_atomic(&out.join("shared.glb"), &glb_bytes(&rest_mesh(model, level)?, generator)?)?;
     let sphere = SphereMesh::icosphere(level);
-    let mirror: Vec<u32> = model.mirror_indices(&sphere)?.to_vec1::<u32>()?;
+    let mirror_t = model.mirror_indices(&sphere)?;
+    let mirror: Vec<u32> = mirror_t.to_vec1::<u32>()?;
+    // The UV lookup of the export sphere is the same for every instance.
+    let sampler = artic3d_core::UvSampler::new(&sphere.verts, model.num_parts(), model.device())?;
     let rot = model.instances.global_rot.as_tensor().to_vec2::<f32>()?;
     let tr = model.instances.global_trans.as_tensor().to_vec2::<f32>()?;
     let sc = model.instances.global_scale.as_tensor().to_vec2::<f32>()?;
@@ -186,8 +189,7 @@ fn write_meshes(out: &Path, rec: &Reconstruction, level: u32) -> Result<(), Core
         let plain = instance_mesh(model, detail.map_or(&model.mlp, |d| &d.mlp), i, level, None)?;
         let colors = match detail {
             Some(d) => {
-                let sampler = artic3d_core::UvSampler::new(&sphere.verts, model.num_parts(), model.device())?;
-                let c = sampler.colors(d.texture.as_tensor(), &model.mirror_indices(&sphere)?)?;
+                let c = sampler.colors(d.texture.as_tensor(), &mirror_t)?;
                 c.to_vec2::<f32>()?.into_iter().map(|c| [c[0], c[1], c[2]]).collect()
             }
             None => sample_vertex_colors(
