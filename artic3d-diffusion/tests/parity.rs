@@ -1,0 +1,176 @@
+//! Parity with the reference libraries on the random-weight fixtures of
+//! `../shared/fixtures/parity/` (plus `ARTIC3D_PARITY_DIR` when set), following the fixtures
+//! README: discover every `case.json`, dispatch on `kind`, build the model from the case's
+//! `config.json`, compare every output with `|y - y_ref| <= atol + rtol·|y_ref|`.
+//!
+//! Kinds whose models are not implemented yet (Stable Diffusion, DINO) are reported as pending
+//! on stderr; an unknown kind fails. `ARTIC3D_PARITY_KINDS=clip_vision,...` selects kinds.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use artic3d_diffusion::{ClipConfig, ClipPadding, ClipTextModel, ClipTokenizer, ClipVisionModel, Weights};
+use candle_core::{DType, Device, Tensor};
+use serde_json::Value;
+
+/// Kinds this crate implements.
+const IMPLEMENTED: &[&str] = &["clip_vision", "clip_text_proj", "tokenizer"];
+/// Kinds of models that arrive with later issues (SD 2.1 for DASS; DINO features).
+const PENDING: &[&str] = &["unet", "vae_encode", "vae_decode", "clip_text", "vit_dino", "dinov2"];
+
+fn fixture_roots() -> Vec<PathBuf> {
+    let mut roots = vec![PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures/parity")];
+    if let Some(extra) = std::env::var_os("ARTIC3D_PARITY_DIR") {
+        roots.push(PathBuf::from(extra));
+    }
+    roots
+}
+
+fn cases() -> Vec<(PathBuf, Value)> {
+    let mut out = Vec::new();
+    for root in fixture_roots() {
+        let rd = std::fs::read_dir(&root).unwrap_or_else(|e| panic!("parity fixtures {}: {e}", root.display()));
+        let mut dirs: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).collect();
+        dirs.sort();
+        for d in dirs {
+            let case = d.join("case.json");
+            if case.is_file() {
+                let v: Value = serde_json::from_str(&std::fs::read_to_string(&case).unwrap()).unwrap();
+                out.push((d, v));
+            }
+        }
+    }
+    assert!(!out.is_empty(), "no parity cases found under {:?}", fixture_roots());
+    out
+}
+
+fn selected_kinds() -> Option<Vec<String>> {
+    std::env::var("ARTIC3D_PARITY_KINDS").ok().map(|s| s.split(',').map(|k| k.trim().to_string()).collect())
+}
+
+fn io(dir: &Path, case: &Value) -> HashMap<String, Tensor> {
+    let name = case["io"].as_str().unwrap();
+    candle_core::safetensors::load(dir.join(name), &Device::Cpu).unwrap()
+}
+
+fn tensor<'a>(io: &'a HashMap<String, Tensor>, case: &Value, group: &str, role: &str) -> &'a Tensor {
+    let name = case[group][role].as_str().unwrap_or_else(|| panic!("case has no {group}.{role}"));
+    io.get(name).unwrap_or_else(|| panic!("io has no tensor {name}"))
+}
+
+/// Worst ratio of error to allowance over the elements (≤ 1 passes).
+fn compare(role: &str, got: &Tensor, want: &Tensor, case: &Value) -> f64 {
+    assert_eq!(got.dims(), want.dims(), "{role}: shape");
+    let rtol = case["rtol"].as_f64().unwrap();
+    let atol = case["atol_per_output"][role].as_f64().or_else(|| case["atol"].as_f64()).unwrap();
+    let g = got.to_dtype(DType::F64).unwrap().flatten_all().unwrap().to_vec1::<f64>().unwrap();
+    let w = want.to_dtype(DType::F64).unwrap().flatten_all().unwrap().to_vec1::<f64>().unwrap();
+    g.iter().zip(&w).map(|(g, w)| (g - w).abs() / (atol + rtol * w.abs())).fold(0.0, f64::max)
+}
+
+fn weights(dir: &Path, case: &Value) -> Weights {
+    Weights::load(&dir.join(case["weights"].as_str().unwrap()), DType::F32, &Device::Cpu).unwrap()
+}
+
+fn run_clip_vision(dir: &Path, case: &Value) -> Vec<(String, f64)> {
+    let cfg = ClipConfig::from_file(&dir.join(case["config"].as_str().unwrap())).unwrap().vision.unwrap();
+    let model = ClipVisionModel::new(&weights(dir, case), &cfg).unwrap();
+    let io = io(dir, case);
+    let out = model.forward(tensor(&io, case, "inputs", "pixel_values")).unwrap();
+    vec![
+        ("image_embeds".into(), compare("image_embeds", &out.image_embeds, tensor(&io, case, "outputs", "image_embeds"), case)),
+        (
+            "last_hidden_state".into(),
+            compare("last_hidden_state", &out.last_hidden_state, tensor(&io, case, "outputs", "last_hidden_state"), case),
+        ),
+    ]
+}
+
+fn run_clip_text_proj(dir: &Path, case: &Value) -> Vec<(String, f64)> {
+    let cfg = ClipConfig::from_file(&dir.join(case["config"].as_str().unwrap())).unwrap().text.unwrap();
+    let model = ClipTextModel::new(&weights(dir, case), &cfg).unwrap();
+    let io = io(dir, case);
+    let out = model.forward(tensor(&io, case, "inputs", "input_ids")).unwrap();
+    vec![
+        ("text_embeds".into(), compare("text_embeds", &out.text_embeds, tensor(&io, case, "outputs", "text_embeds"), case)),
+        (
+            "last_hidden_state".into(),
+            compare("last_hidden_state", &out.last_hidden_state, tensor(&io, case, "outputs", "last_hidden_state"), case),
+        ),
+    ]
+}
+
+fn run_tokenizer(dir: &Path, case: &Value) -> Vec<(String, f64)> {
+    let io = io(dir, case);
+    let prompts: Vec<&str> = case["prompts"].as_array().unwrap().iter().map(|p| p.as_str().unwrap()).collect();
+    let mut out = Vec::new();
+    for (role, padding) in [("input_ids", ClipPadding::Zero), ("input_ids_pad_eos", ClipPadding::EndOfText)] {
+        let tok = ClipTokenizer::from_file(&dir.join("tokenizer.json"), padding).unwrap();
+        let want = tensor(&io, case, "outputs", role).to_dtype(DType::I64).unwrap().to_vec2::<i64>().unwrap();
+        let mut mismatches = 0;
+        for (p, w) in prompts.iter().zip(&want) {
+            let got: Vec<i64> = tok.encode(p).unwrap().into_iter().map(i64::from).collect();
+            if &got != w {
+                eprintln!("{role}: {p:?}\n  got  {got:?}\n  want {w:?}");
+                mismatches += 1;
+            }
+        }
+        out.push((role.to_string(), f64::from(mismatches) * 1e9));
+    }
+    let want_len = tensor(&io, case, "outputs", "lengths").to_dtype(DType::I64).unwrap().to_vec1::<i64>().unwrap();
+    let tok = ClipTokenizer::from_file(&dir.join("tokenizer.json"), ClipPadding::Zero).unwrap();
+    let bad = prompts
+        .iter()
+        .zip(&want_len)
+        .filter(|(p, l)| {
+            let ids = tok.encode(p).unwrap();
+            ids.iter().position(|&t| t == artic3d_diffusion::END_OF_TEXT).map(|i| i as i64 + 1) != Some(**l)
+        })
+        .count();
+    out.push(("lengths".into(), bad as f64 * 1e9));
+    // The divergent prompts' `input_ids` are the transformers ids, which we follow.
+    let tok = ClipTokenizer::from_file(&dir.join("tokenizer.json"), ClipPadding::Zero).unwrap();
+    let mut bad = 0;
+    for d in case["divergent_prompts"].as_array().into_iter().flatten() {
+        let want: Vec<u32> = d["input_ids"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap() as u32).collect();
+        let got = tok.encode(d["prompt"].as_str().unwrap()).unwrap();
+        if got != want {
+            eprintln!("divergent {:?}\n  got  {got:?}\n  want {want:?}", d["prompt"]);
+            bad += 1;
+        }
+    }
+    out.push(("divergent_prompts".into(), f64::from(bad) * 1e9));
+    out
+}
+
+#[test]
+fn parity_with_reference_libraries() {
+    let only = selected_kinds();
+    let mut ran = 0;
+    let mut failures = Vec::new();
+    for (dir, case) in cases() {
+        let kind = case["kind"].as_str().unwrap_or("").to_string();
+        if only.as_ref().is_some_and(|k| !k.contains(&kind)) {
+            continue;
+        }
+        let results = match kind.as_str() {
+            "clip_vision" => run_clip_vision(&dir, &case),
+            "clip_text_proj" => run_clip_text_proj(&dir, &case),
+            "tokenizer" => run_tokenizer(&dir, &case),
+            k if PENDING.contains(&k) => {
+                eprintln!("PENDING parity case {} (kind `{k}`): model not implemented yet", dir.display());
+                continue;
+            }
+            k => panic!("unknown parity kind `{k}` in {}", dir.display()),
+        };
+        ran += 1;
+        for (role, ratio) in results {
+            eprintln!("{} {role}: worst error / allowance = {ratio:.3e}", dir.display());
+            if ratio > 1.0 {
+                failures.push(format!("{} {role}: {ratio:.3}", dir.display()));
+            }
+        }
+    }
+    assert!(ran > 0, "no parity case of the implemented kinds {IMPLEMENTED:?} (or of ARTIC3D_PARITY_KINDS) was found");
+    assert!(failures.is_empty(), "parity failures: {failures:#?}");
+}
