@@ -1,5 +1,5 @@
-//! Evaluating a run folder against annotations: keypoint-transfer PCK (three protocols) and
-//! mask IoU at the input resolution. Everything is read back from the files a run wrote
+//! Evaluating a run folder against annotations: keypoint-transfer PCK (three protocols),
+//! mask IoU at the input resolution and CLIP similarity ([`crate::clip_eval`]). Everything is read back from the files a run wrote
 //! (`instances/NAME.glb` skinned at its own pose, `instances/NAME.json` cameras), exactly
 //! as a user's tool would see them.
 
@@ -7,11 +7,13 @@ use std::path::Path;
 
 use artic3d_core::eval::{AnnotationSet, PckConfig, PckReport, PckVariant, ProjectedInstance, keypoint_transfer_pck};
 use artic3d_core::{CoreError, mask_iou};
+use artic3d_diffusion::Clip;
 use artic3d_render::asset::Asset;
 use artic3d_render::{Faces, RasterSettings, hard_render, rasterize};
 use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
+use crate::clip_eval::{ClipReport, clip_similarity};
 use crate::run_folder::InstanceRecord;
 
 /// What `eval.json` holds.
@@ -27,8 +29,31 @@ pub struct EvalReport {
     pub ious: Vec<f64>,
     /// Mean IoU (NaN without masks).
     pub mean_iou: f64,
-    /// Why the CLIP score is absent.
-    pub clip: String,
+    /// The CLIP similarity, or why it was skipped.
+    pub clip: ClipOutcome,
+}
+
+/// The CLIP part of an evaluation.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClipOutcome {
+    /// Computed.
+    Scores(ClipReport),
+    /// Not computed, and why.
+    Skipped(String),
+}
+
+/// What [`evaluate_run`] needs besides the run folder and the annotations.
+#[derive(Default)]
+pub struct EvalOptions<'a> {
+    /// Input masks (`NAME.png`), for IoU at input resolution and the masked CLIP input.
+    pub masks: Option<&'a Path>,
+    /// Input photos (`NAME.png`/`.jpg`), for the CLIP image–image score.
+    pub images: Option<&'a Path>,
+    /// A loaded CLIP ViT-B/32; without it the CLIP score is skipped.
+    pub clip: Option<&'a Clip>,
+    /// The class name for the prompt "A photo of a CLASS".
+    pub class_name: Option<&'a str>,
 }
 
 /// A run's instance as read back from its files.
@@ -39,6 +64,8 @@ pub struct LoadedInstance {
     pub positions: Vec<[f32; 3]>,
     /// Faces.
     pub faces: Vec<[u32; 3]>,
+    /// The GLB as loaded (materials, textures, vertex colours).
+    pub asset: Asset,
 }
 
 /// Reads every `instances/NAME.json` and its GLB.
@@ -58,7 +85,7 @@ pub fn load_instances(run: &Path) -> Result<Vec<LoadedInstance>, CoreError> {
             serde_json::from_str(&text).map_err(|e| CoreError::Format(format!("{}: {e}", j.display())))?;
         let asset = Asset::load(&j.with_extension("glb"))?;
         let positions = asset.pose(None, 0.0).iter().map(|p| [p.x, p.y, p.z]).collect();
-        out.push(LoadedInstance { record, positions, faces: asset.faces.clone() });
+        out.push(LoadedInstance { record, positions, faces: asset.faces.clone(), asset });
     }
     if out.is_empty() {
         return Err(CoreError::Input(format!("{}: no instances", dir.display())));
@@ -86,11 +113,17 @@ fn project(inst: &LoadedInstance) -> Result<(ProjectedInstance, Vec<f32>), CoreE
     ))
 }
 
-/// Evaluates a run folder.
+/// Evaluates a run folder: PCK (both thresholds), IoU when masks are given, CLIP similarity
+/// when a CLIP model is given.
 ///
 /// # Errors
-/// Unreadable run files or annotations, or too few annotated instances.
-pub fn evaluate_run(run: &Path, annotations: &AnnotationSet, masks: Option<&Path>) -> Result<EvalReport, CoreError> {
+/// Unreadable run files or annotations, too few annotated instances, CLIP failures.
+pub fn evaluate_run(
+    run: &Path,
+    annotations: &AnnotationSet,
+    options: &EvalOptions<'_>,
+) -> Result<EvalReport, CoreError> {
+    let masks = options.masks;
     let instances = load_instances(run)?;
     let mut projected = Vec::new();
     let mut ious = Vec::new();
@@ -113,6 +146,12 @@ pub fn evaluate_run(run: &Path, annotations: &AnnotationSet, masks: Option<&Path
         annotations,
         &PckConfig { variant: PckVariant::CropNormalised, ..PckConfig::default() },
     )?;
+    let clip = match options.clip {
+        Some(model) => {
+            ClipOutcome::Scores(clip_similarity(&instances, model, options.images, options.masks, options.class_name)?)
+        }
+        None => ClipOutcome::Skipped("no CLIP ViT-B/32 weights given (`--clip FOLDER`)".into()),
+    };
     let mean_iou = if ious.is_empty() { f64::NAN } else { ious.iter().sum::<f64>() / ious.len() as f64 };
     Ok(EvalReport {
         instances: projected.iter().map(|p| p.name.clone()).collect(),
@@ -120,6 +159,6 @@ pub fn evaluate_run(run: &Path, annotations: &AnnotationSet, masks: Option<&Path
         pck_crop,
         ious,
         mean_iou,
-        clip: "skipped: CLIP ViT-B/32 is not implemented yet".into(),
+        clip,
     })
 }

@@ -10,7 +10,7 @@
 //! | [`render`] | `artic3d-render` | differentiable rasterizer (soft silhouette, layered RGB), hard render, cameras, glTF loading and skinning, dataset synthesis |
 //! | [`core`] | `artic3d-core` | articulated model, losses, joint and instance stages, exports, evaluation |
 //! | [`skeleton`] | `artic3d-skeleton` | skeleton type, JSON, validation, symmetry (discovery: not yet) |
-//! | [`diffusion`] | `artic3d-diffusion` | not yet implemented (SD 2.1, DINO, CLIP, DASS) |
+//! | [`diffusion`] | `artic3d-diffusion` | CLIP ViT-B/32 (SD 2.1, DINO and DASS: not yet) |
 //!
 //! The facade itself holds the embeddable entry point [`Optimizer`] (a builder:
 //! images, masks, skeleton, config, seed, device, progress callback, cancel flag →
@@ -23,6 +23,7 @@
 //! - `cuda`, `metal`: forwarded to Candle.
 #![deny(missing_docs)]
 
+pub mod clip_eval;
 pub mod evaluate;
 mod optimizer;
 pub mod run_folder;

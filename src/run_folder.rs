@@ -250,23 +250,16 @@ pub const NOVEL_VIEW_AZIMUTHS: [f64; 4] = [0.0, 90.0, 180.0, 270.0];
 /// `renders/NAME_view_AZ.png`: the instance mesh from four azimuths at 20° elevation
 /// (orthographic, framed on the mesh, shaded with a head light), 256², white background.
 fn write_novel_views(dir: &Path, name: &str, mesh: &artic3d_core::export::ExportMesh) -> Result<(), CoreError> {
-    use glam::{DVec3, Vec3};
+    use glam::Vec3;
     let verts: Vec<Vec3> = mesh.positions.iter().map(|p| Vec3::from_array(*p)).collect();
-    let n = verts.len().max(1) as f32;
-    let centre = verts.iter().fold(Vec3::ZERO, |a, v| a + *v) / n;
-    let radius = verts.iter().map(|v| (*v - centre).length()).fold(0f32, f32::max).max(1e-3);
     let faces = artic3d_render::Faces::new(mesh.faces.clone(), verts.len())?;
     let size = 256;
     for az in NOVEL_VIEW_AZIMUTHS {
-        let target = centre.as_dvec3();
-        let eye = artic3d_render::Camera::orbit_eye(target, az, 20.0, 5.0 * f64::from(radius));
-        let cam =
-            artic3d_render::Camera::look_at_orthographic(eye, target, DVec3::Y, 1.15 * f64::from(radius), size, size);
+        let (cam, light) = artic3d_render::preview::orbit_camera(&verts, az, 20.0, size);
         let frame = artic3d_render::preview::render_hard(&verts, &faces, &cam, size, size)?;
         let colors: Vec<f32> = mesh.colors.iter().flatten().copied().collect();
         let mut rgb = frame.interpolate(&mesh.faces, &colors, &[1.0, 1.0, 1.0])?;
         // Flat Lambert shading with the light at the eye, so the shape reads.
-        let light = (eye - target).normalize().as_vec3();
         for (p, id) in frame.face_ids.iter().enumerate() {
             if let Some(f) = id {
                 let [a, b, c] = mesh.faces[*f as usize].map(|i| verts[i as usize]);

@@ -65,7 +65,9 @@ impl Weights {
     /// [`DiffusionError::Weights`] listing the first missing name.
     pub fn require(&self, names: &[&str]) -> Result<()> {
         match names.iter().find(|n| !self.contains(n)) {
-            Some(n) => Err(DiffusionError::Weights { path: self.path.clone(), message: format!("missing tensor `{n}`") }),
+            Some(n) => {
+                Err(DiffusionError::Weights { path: self.path.clone(), message: format!("missing tensor `{n}`") })
+            }
             None => Ok(()),
         }
     }

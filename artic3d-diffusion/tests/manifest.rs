@@ -45,7 +45,9 @@ fn clip_vit_base_patch32_manifest_is_consumed_exactly() {
         .as_object()
         .unwrap()
         .iter()
-        .map(|(k, v)| (k.clone(), v["shape"].as_array().unwrap().iter().map(|d| d.as_u64().unwrap() as usize).collect()))
+        .map(|(k, v)| {
+            (k.clone(), v["shape"].as_array().unwrap().iter().map(|d| d.as_u64().unwrap() as usize).collect())
+        })
         .collect();
     assert_eq!(shapes.len(), manifest["n_tensors"].as_u64().unwrap() as usize);
     let config = ClipConfig::from_file(&dir.join("config.json")).unwrap();
@@ -55,7 +57,10 @@ fn clip_vit_base_patch32_manifest_is_consumed_exactly() {
     let weights = Weights::from_var_builder(vb, "manifest");
     let vision = ClipVisionModel::new(&weights, config.vision.as_ref().unwrap()).unwrap();
     let text = ClipTextModel::new(&weights, config.text.as_ref().unwrap()).unwrap();
-    assert_eq!((vision.config().image_size, vision.config().patch_size, vision.config().projection_dim), (224, 32, 512));
+    assert_eq!(
+        (vision.config().image_size, vision.config().patch_size, vision.config().projection_dim),
+        (224, 32, 512)
+    );
     assert_eq!(text.config().eos_token_id, 2, "legacy argmax pooling");
     let used = used.lock().unwrap().clone();
     // `logit_scale` only scales logits; cosine similarities do not need it.

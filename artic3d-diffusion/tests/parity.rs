@@ -78,10 +78,18 @@ fn run_clip_vision(dir: &Path, case: &Value) -> Vec<(String, f64)> {
     let io = io(dir, case);
     let out = model.forward(tensor(&io, case, "inputs", "pixel_values")).unwrap();
     vec![
-        ("image_embeds".into(), compare("image_embeds", &out.image_embeds, tensor(&io, case, "outputs", "image_embeds"), case)),
+        (
+            "image_embeds".into(),
+            compare("image_embeds", &out.image_embeds, tensor(&io, case, "outputs", "image_embeds"), case),
+        ),
         (
             "last_hidden_state".into(),
-            compare("last_hidden_state", &out.last_hidden_state, tensor(&io, case, "outputs", "last_hidden_state"), case),
+            compare(
+                "last_hidden_state",
+                &out.last_hidden_state,
+                tensor(&io, case, "outputs", "last_hidden_state"),
+                case,
+            ),
         ),
     ]
 }
@@ -92,10 +100,18 @@ fn run_clip_text_proj(dir: &Path, case: &Value) -> Vec<(String, f64)> {
     let io = io(dir, case);
     let out = model.forward(tensor(&io, case, "inputs", "input_ids")).unwrap();
     vec![
-        ("text_embeds".into(), compare("text_embeds", &out.text_embeds, tensor(&io, case, "outputs", "text_embeds"), case)),
+        (
+            "text_embeds".into(),
+            compare("text_embeds", &out.text_embeds, tensor(&io, case, "outputs", "text_embeds"), case),
+        ),
         (
             "last_hidden_state".into(),
-            compare("last_hidden_state", &out.last_hidden_state, tensor(&io, case, "outputs", "last_hidden_state"), case),
+            compare(
+                "last_hidden_state",
+                &out.last_hidden_state,
+                tensor(&io, case, "outputs", "last_hidden_state"),
+                case,
+            ),
         ),
     ]
 }

@@ -69,3 +69,26 @@ pub fn shade_textured(
         }
     }
 }
+
+/// An orthographic camera orbiting a vertex cloud: it looks at the cloud's centroid from
+/// `azimuth_deg` about +Y (0° = from +Z, 90° = from +X) and `elevation_deg` above the XZ
+/// plane, framing the bounding sphere (radius × 1.15 across half the image side) in a
+/// `size`² image. Returns the camera and the unit direction from the target to the eye
+/// (a head light for [`shade_textured`]).
+///
+/// ```
+/// use artic3d_render::preview::orbit_camera;
+/// let verts = [glam::Vec3::new(-1.0, 0.0, 0.0), glam::Vec3::new(1.0, 0.0, 0.0)];
+/// let (cam, light) = orbit_camera(&verts, 90.0, 0.0, 64);
+/// assert!((light.x - 1.0).abs() < 1e-6 && light.y.abs() < 1e-6);
+/// assert_eq!((cam.cx, cam.cy), (32.0, 32.0));
+/// ```
+pub fn orbit_camera(verts: &[Vec3], azimuth_deg: f64, elevation_deg: f64, size: usize) -> (Camera, Vec3) {
+    let n = verts.len().max(1) as f32;
+    let centre = verts.iter().fold(Vec3::ZERO, |a, v| a + *v) / n;
+    let radius = verts.iter().map(|v| (*v - centre).length()).fold(0f32, f32::max).max(1e-3);
+    let target = centre.as_dvec3();
+    let eye = Camera::orbit_eye(target, azimuth_deg, elevation_deg, 5.0 * f64::from(radius));
+    let cam = Camera::look_at_orthographic(eye, target, glam::DVec3::Y, 1.15 * f64::from(radius), size, size);
+    (cam, (eye - target).normalize().as_vec3())
+}

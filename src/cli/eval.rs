@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use artic3d::core::eval::AnnotationSet;
+use artic3d::evaluate::{ClipOutcome, EvalOptions};
 use clap::Args;
 
 #[derive(Debug, Args)]
@@ -17,10 +18,14 @@ pub struct EvalArgs {
     /// Masks folder for IoU at input resolution (default: `masks/` next to the annotations, if present).
     #[arg(long)]
     masks: Option<PathBuf>,
-    /// CLIP ViT-B/32 weights folder (not implemented yet: the score is skipped).
+    /// Input photos, for the CLIP image–image score (default: `images/` next to the annotations, if present).
+    #[arg(long)]
+    images: Option<PathBuf>,
+    /// A CLIP ViT-B/32 folder in the Hugging Face layout (`config.json`, `model.safetensors`,
+    /// `tokenizer.json`, as in openai/clip-vit-base-patch32); without it CLIP is skipped.
     #[arg(long)]
     clip: Option<PathBuf>,
-    /// Class name for the CLIP text prompt.
+    /// Class name for the CLIP text prompt "A photo of a CLASS".
     #[arg(long = "class")]
     class_name: Option<String>,
 }
@@ -32,7 +37,24 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         let d = a.annotations.parent()?.join("masks");
         d.is_dir().then_some(d)
     });
-    let report = artic3d::evaluate::evaluate_run(&a.run, &ann, masks.as_deref())?;
+    let images = a.images.clone().or_else(|| {
+        let d = a.annotations.parent()?.join("images");
+        d.is_dir().then_some(d)
+    });
+    let clip = match &a.clip {
+        Some(dir) => Some(
+            artic3d::diffusion::Clip::load(dir, &candle_core::Device::Cpu)
+                .with_context(|| format!("loading CLIP from {}", dir.display()))?,
+        ),
+        None => None,
+    };
+    let options = EvalOptions {
+        masks: masks.as_deref(),
+        images: images.as_deref(),
+        clip: clip.as_ref(),
+        class_name: a.class_name.as_deref(),
+    };
+    let report = artic3d::evaluate::evaluate_run(&a.run, &ann, &options)?;
     let json = serde_json::to_string_pretty(&report)?;
     let out = a.run.join("eval.json");
     std::fs::write(out.with_extension("json.tmp"), json)?;
@@ -60,10 +82,22 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     for (name, v) in report.pck.keypoint_names.iter().zip(&report.pck.per_keypoint) {
         println!("  {name:>18}: {:.1}", v[1]);
     }
-    if a.clip.is_some() || a.class_name.is_some() {
-        eprintln!("note: CLIP similarity skipped: CLIP ViT-B/32 is not implemented yet");
-    } else {
-        println!("CLIP: skipped (no --clip weights given; CLIP is not implemented yet)");
+    match &report.clip {
+        ClipOutcome::Skipped(why) => println!("CLIP: skipped ({why})"),
+        ClipOutcome::Scores(c) => {
+            let fmt = |v: Option<f64>| v.map_or_else(|| "–".to_string(), |v| format!("{v:.4}"));
+            println!(
+                "CLIP ViT-B/32, {} views at {}° elevation: image–image {} | image–text {}{}",
+                c.views,
+                c.elevation_deg,
+                fmt(c.mean_image_image),
+                fmt(c.mean_image_text),
+                c.prompt.as_ref().map_or_else(|| " (no --class given)".to_string(), |p| format!(" (\"{p}\")"))
+            );
+            if c.mean_image_image.is_none() {
+                println!("  image–image skipped: no input images/masks found (--images, --masks)");
+            }
+        }
     }
     println!("wrote {}", out.display());
     Ok(())

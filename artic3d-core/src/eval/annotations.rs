@@ -67,6 +67,7 @@ pub struct AnnotationSet {
 
 #[derive(Deserialize)]
 struct GtFile {
+    #[serde(alias = "joint_names")]
     keypoint_names: Vec<String>,
     images: Vec<GtImage>,
 }
@@ -74,13 +75,15 @@ struct GtFile {
 #[derive(Deserialize)]
 struct GtImage {
     name: String,
+    #[serde(alias = "joints")]
     keypoints: Vec<[f64; 3]>,
     bbox: Option<[f64; 4]>,
 }
 
 impl AnnotationSet {
     /// Reads the `gt.json` of the Fox data (`keypoint_names`, and per image `name`,
-    /// `keypoints` `[x, y, visible]`, `bbox` `[x0, y0, x1, y1]`).
+    /// `keypoints` `[x, y, visible]`, `bbox` `[x0, y0, x1, y1]`). The `gt.json` that
+    /// `artic3d synth` writes (`joint_names` and `joints` in their place) reads the same way.
     ///
     /// # Errors
     /// I/O or JSON errors, or keypoint lists of the wrong length.

@@ -162,7 +162,9 @@ impl ClipConfig {
             Some("clip_vision_model") => {
                 ClipConfig { vision: Some(parse_vision(value)?), text: None, logit_scale_init: 2.6592 }
             }
-            Some("clip_text_model") => ClipConfig { vision: None, text: Some(parse_text(value)?), logit_scale_init: 2.6592 },
+            Some("clip_text_model") => {
+                ClipConfig { vision: None, text: Some(parse_text(value)?), logit_scale_init: 2.6592 }
+            }
             other => return Err(format!("not a CLIP config (model_type {other:?})")),
         };
         if let Some(s) = raw.logit_scale_init_value {
@@ -170,8 +172,11 @@ impl ClipConfig {
         }
         if let Some(v) = &config.vision {
             check_tower("vision", &v.hidden_act, v.layer_norm_eps, v.hidden_size, v.num_attention_heads)?;
-            if v.patch_size == 0 || v.image_size % v.patch_size != 0 {
-                return Err(format!("vision config: image_size {} is not a multiple of patch_size {}", v.image_size, v.patch_size));
+            if v.patch_size == 0 || !v.image_size.is_multiple_of(v.patch_size) {
+                return Err(format!(
+                    "vision config: image_size {} is not a multiple of patch_size {}",
+                    v.image_size, v.patch_size
+                ));
             }
         }
         if let Some(t) = &config.text {
@@ -182,11 +187,12 @@ impl ClipConfig {
 }
 
 fn check_tower(which: &str, act: &str, eps: f64, width: usize, heads: usize) -> Result<(), String> {
-    activation(act).ok_or_else(|| format!("{which} config: hidden_act `{act}` is not supported (only `quick_gelu`)"))?;
+    activation(act)
+        .ok_or_else(|| format!("{which} config: hidden_act `{act}` is not supported (only `quick_gelu`)"))?;
     if (eps - 1e-5).abs() > 1e-12 {
         return Err(format!("{which} config: layer_norm_eps {eps} is not supported (only 1e-5)"));
     }
-    if heads == 0 || width % heads != 0 {
+    if heads == 0 || !width.is_multiple_of(heads) {
         return Err(format!("{which} config: hidden_size {width} is not divisible by num_attention_heads {heads}"));
     }
     Ok(())

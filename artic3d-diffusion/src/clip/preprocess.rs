@@ -11,6 +11,7 @@ use crate::error::{DiffusionError, Result};
 /// CLIP's per-channel mean.
 pub const CLIP_MEAN: [f32; 3] = [0.481_454_66, 0.457_827_5, 0.408_210_73];
 /// CLIP's per-channel standard deviation.
+#[allow(clippy::excessive_precision)] // the published values, digit for digit
 pub const CLIP_STD: [f32; 3] = [0.268_629_54, 0.261_302_58, 0.275_777_11];
 
 /// `[N, 3, size, size]` normalised pixel values of a batch of images.
@@ -41,7 +42,8 @@ pub fn clip_pixel_values(images: &[RgbImage], size: usize, device: &Device) -> R
         } else {
             (((u64::from(s) * u64::from(w)) / u64::from(h)).max(1) as u32, s)
         };
-        let resized = if (nw, nh) == (w, h) { img.clone() } else { image::imageops::resize(img, nw, nh, FilterType::CatmullRom) };
+        let resized =
+            if (nw, nh) == (w, h) { img.clone() } else { image::imageops::resize(img, nw, nh, FilterType::CatmullRom) };
         let (x0, y0) = ((nw - s) / 2, (nh - s) / 2);
         for ch in 0..3 {
             for y in 0..s {

@@ -82,7 +82,10 @@ impl ClipTextModel {
             .dims2()
             .map_err(|_| DiffusionError::Input(format!("token ids must be [B, T], got {:?}", input_ids.dims())))?;
         if t == 0 || t > c.max_position_embeddings {
-            return Err(DiffusionError::Input(format!("{t} tokens; the model takes 1..={}", c.max_position_embeddings)));
+            return Err(DiffusionError::Input(format!(
+                "{t} tokens; the model takes 1..={}",
+                c.max_position_embeddings
+            )));
         }
         if input_ids.dtype().is_float() {
             return Err(DiffusionError::Input("token ids must be an integer tensor".into()));
