@@ -9,7 +9,7 @@
 //! |---|---|---|
 //! | [`render`] | `artic3d-render` | differentiable rasterizer (soft silhouette, layered RGB), hard render, cameras, glTF loading and skinning, dataset synthesis |
 //! | [`core`] | `artic3d-core` | articulated model, losses, joint and instance stages, exports, evaluation |
-//! | [`skeleton`] | `artic3d-skeleton` | skeleton type, JSON, validation, symmetry (discovery: not yet) |
+//! | [`skeleton`] | `artic3d-skeleton` | skeleton type, JSON, validation, symmetry, discovery from masks |
 //! | [`diffusion`] | `artic3d-diffusion` | CLIP ViT-B/32 (SD 2.1, DINO and DASS: not yet) |
 //!
 //! The facade itself holds the embeddable entry point [`Optimizer`] (a builder:
@@ -24,6 +24,7 @@
 #![deny(missing_docs)]
 
 pub mod clip_eval;
+pub mod discovery;
 pub mod evaluate;
 mod optimizer;
 pub mod run_folder;

@@ -6,6 +6,7 @@ use std::sync::atomic::AtomicBool;
 
 use artic3d_core::{CoreError, Hooks, InputImage, Progress, ReconstructConfig, Reconstruction, read_collection};
 use artic3d_skeleton::Skeleton;
+use artic3d_skeleton::discover::{Discovery, DiscoveryConfig};
 use candle_core::Device;
 
 /// A progress callback.
@@ -33,6 +34,8 @@ pub struct OptimizerBuilder {
     inputs: Option<Vec<InputImage>>,
     skeleton: Option<Skeleton>,
     skeleton_file: Option<PathBuf>,
+    reference: Option<String>,
+    discovery_config: Option<DiscoveryConfig>,
     config: Option<ReconstructConfig>,
     seed: u64,
     device: Option<Device>,
@@ -44,6 +47,7 @@ pub struct OptimizerBuilder {
 pub struct Optimizer {
     inputs: Vec<InputImage>,
     skeleton: Skeleton,
+    discovery: Option<Discovery>,
     config: ReconstructConfig,
     seed: u64,
     device: Device,
@@ -65,6 +69,11 @@ impl Optimizer {
     /// The skeleton in use.
     pub fn skeleton(&self) -> &Skeleton {
         &self.skeleton
+    }
+
+    /// The skeleton discovery, when no skeleton was given.
+    pub fn discovery(&self) -> Option<&Discovery> {
+        self.discovery.as_ref()
     }
 
     /// The loaded images.
@@ -118,9 +127,22 @@ impl OptimizerBuilder {
         self
     }
 
-    /// A skeleton JSON file.
+    /// A skeleton JSON file. Without a skeleton or a file, the skeleton is discovered from
+    /// the masks ([`crate::discovery`]).
     pub fn skeleton_file(mut self, path: impl AsRef<Path>) -> Self {
         self.skeleton_file = Some(path.as_ref().to_path_buf());
+        self
+    }
+
+    /// The reference image of skeleton discovery (default: chosen automatically).
+    pub fn reference(mut self, name: impl Into<String>) -> Self {
+        self.reference = Some(name.into());
+        self
+    }
+
+    /// Settings of skeleton discovery.
+    pub fn discovery_config(mut self, config: DiscoveryConfig) -> Self {
+        self.discovery_config = Some(config);
         self
     }
 
@@ -157,7 +179,8 @@ impl OptimizerBuilder {
     /// Loads the inputs and validates everything.
     ///
     /// # Errors
-    /// Missing images, masks or skeleton; unreadable files; an invalid configuration.
+    /// Missing images or masks; unreadable files; an invalid configuration; a skeleton that
+    /// cannot be read or discovered.
     pub fn build(self) -> Result<Optimizer, CoreError> {
         let inputs = match (self.inputs, &self.images) {
             (Some(i), _) => i,
@@ -169,20 +192,33 @@ impl OptimizerBuilder {
             }
             (None, None) => return Err(CoreError::Input("no images given".into())),
         };
+        let config = self.config.unwrap_or_default();
+        config.validate()?;
+        let mut discovery = None;
         let skeleton = match (self.skeleton, &self.skeleton_file) {
             (Some(s), _) => s,
             (None, Some(p)) => Skeleton::from_json_file(p)?,
             (None, None) => {
-                return Err(CoreError::Input(
-                    "a skeleton is required (skeleton discovery is not implemented yet)".into(),
-                ));
+                // Discovery from the masks. Its azimuth ramp is dropped: without part
+                // clusters it cannot tell left from right, and the optimiser's own pose
+                // search is stronger.
+                let d = crate::discovery::discover_inputs(
+                    &inputs,
+                    self.reference.as_deref(),
+                    config.crop_margin,
+                    &self.discovery_config.unwrap_or_default(),
+                )?;
+                let mut s = d.skeleton.clone();
+                s.azimuth.clear();
+                s.image_names = None;
+                discovery = Some(d);
+                s
             }
         };
-        let config = self.config.unwrap_or_default();
-        config.validate()?;
         Ok(Optimizer {
             inputs,
             skeleton,
+            discovery,
             config,
             seed: self.seed,
             device: self.device.unwrap_or(Device::Cpu),

@@ -87,6 +87,9 @@ pub fn write(out: &Path, opt: &Optimizer, rec: &Reconstruction, seconds: f64) ->
     std::fs::create_dir_all(out.join("renders")).map_err(io(out))?;
     write_atomic(&out.join("run.toml"), config_to_toml(opt.config(), opt.seed())?.as_bytes())?;
     opt.skeleton().write_json_file(out.join("skeleton.json"))?;
+    if let Some(d) = opt.discovery() {
+        crate::discovery::write_overlay(&out.join("renders").join("skeleton_overlay.png"), d)?;
+    }
     let model = &rec.model;
     let n = model.num_instances();
     let ids: Vec<usize> = (0..n).collect();

@@ -130,11 +130,17 @@ pub fn read_collection(images: &Path, masks: &Path) -> Result<Vec<InputImage>> {
 
 /// The square crop centred on the mask's bounding box, `margin` × its longer side.
 pub fn mask_crop(img: &InputImage, margin: f64) -> Crop {
-    let (w, h) = (img.width as usize, img.height as usize);
+    mask_box_crop(&img.mask, img.width, img.height, margin)
+}
+
+/// [`mask_crop`] of a bare row-major mask (`> 0` = foreground; an empty mask gives the
+/// 8-pixel minimum crop at the origin).
+pub fn mask_box_crop(mask: &[f32], width: u32, height: u32, margin: f64) -> Crop {
+    let (w, h) = (width as usize, height as usize);
     let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
     for y in 0..h {
         for x in 0..w {
-            if img.mask[y * w + x] > 0.0 {
+            if mask[y * w + x] > 0.0 {
                 x0 = x0.min(x);
                 y0 = y0.min(y);
                 x1 = x1.max(x);
@@ -142,9 +148,12 @@ pub fn mask_crop(img: &InputImage, margin: f64) -> Crop {
             }
         }
     }
+    if x0 == usize::MAX {
+        return Crop { x0: 0.0, y0: 0.0, side: 8.0, width, height };
+    }
     let (cx, cy) = ((x0 + x1 + 1) as f64 / 2.0, (y0 + y1 + 1) as f64 / 2.0);
     let side = ((x1 + 1 - x0).max(y1 + 1 - y0) as f64 * margin).max(8.0);
-    Crop { x0: cx - side / 2.0, y0: cy - side / 2.0, side, width: img.width, height: img.height }
+    Crop { x0: cx - side / 2.0, y0: cy - side / 2.0, side, width, height }
 }
 
 /// Bilinear resampling of a crop (zero outside the image) of a `channels`-channel image.

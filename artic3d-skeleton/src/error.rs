@@ -52,6 +52,35 @@ pub enum SkeletonError {
         /// The index of the offending entry.
         index: usize,
     },
+    /// Skeleton discovery was given no masks.
+    #[error("skeleton discovery needs at least one mask")]
+    NoMasks,
+    /// Discovery masks of different sizes (crop them to one size first).
+    #[error("mask {image} is {got:?}, but the first mask is {expected:?}; discovery needs masks of one size")]
+    MaskSize {
+        /// The offending image.
+        image: String,
+        /// Its width and height.
+        got: (usize, usize),
+        /// The first mask's width and height.
+        expected: (usize, usize),
+    },
+    /// The requested reference image is not in the collection.
+    #[error("reference image {name:?} is not in the collection (images: {available})")]
+    UnknownReference {
+        /// The requested name.
+        name: String,
+        /// The names there are (comma-separated, possibly shortened).
+        available: String,
+    },
+    /// A mask cannot give a skeleton.
+    #[error("mask {image}: {reason}")]
+    Discovery {
+        /// The image.
+        image: String,
+        /// Why.
+        reason: String,
+    },
     /// The file was written by a newer format version.
     #[error("skeleton format version {0} is newer than this library understands ({max})", max = crate::SKELETON_FORMAT_VERSION)]
     Version(u32),

@@ -5,8 +5,8 @@
 //! symmetry, and the per-image initial azimuths. [`Skeleton`] reads and writes the reference
 //! implementation's JSON (plus a `version` field) and validates what it reads.
 //!
-//! Skeleton *discovery* from a reference mask is not implemented yet; today a skeleton is
-//! given as a file.
+//! [`discover`] finds a skeleton from the masks of a collection (Hi-LASSIE style: exact
+//! distance transform, thinning, junction tree, symmetric lifting).
 //!
 //! ```
 //! use artic3d_skeleton::Skeleton;
@@ -19,11 +19,13 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod discover;
 mod error;
 mod json;
 mod rotation;
 mod skeleton;
 
+pub use discover::{Discovery, DiscoveryConfig, LabelMask, discover};
 pub use error::{Result, SkeletonError};
 pub use json::SKELETON_FORMAT_VERSION;
 pub use rotation::align_down_to;

@@ -3,6 +3,7 @@
 mod eval;
 mod reconstruct;
 mod render;
+mod skeleton;
 mod synth;
 
 use clap::{Parser, Subcommand};
@@ -21,9 +22,11 @@ enum Command {
     Synth(synth::SynthArgs),
     /// Render a mesh with a camera into a PNG (mask, soft silhouette, RGB or depth).
     Render(render::RenderArgs),
-    /// Reconstruct articulated, textured models from a folder of photos (+ masks, skeleton).
+    /// Reconstruct articulated, textured models from a folder of photos and masks.
     Reconstruct(reconstruct::ReconstructArgs),
-    /// Evaluate a run folder: keypoint-transfer PCK and mask IoU (eval.json).
+    /// Discover a skeleton from a collection's masks (skeleton.json + an overlay PNG).
+    Skeleton(skeleton::SkeletonArgs),
+    /// Evaluate a run folder: keypoint-transfer PCK, mask IoU, CLIP similarity (eval.json).
     Eval(eval::EvalArgs),
 }
 
@@ -33,6 +36,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Synth(a) => synth::run(a),
         Command::Render(a) => render::run(a),
         Command::Reconstruct(a) => reconstruct::run(a),
+        Command::Skeleton(a) => skeleton::run(a),
         Command::Eval(a) => eval::run(a),
     }
 }

@@ -24,9 +24,12 @@ pub struct ReconstructArgs {
     /// Folder of foreground masks named like the images (required for now).
     #[arg(long)]
     masks: Option<PathBuf>,
-    /// Skeleton JSON (required until skeleton discovery lands).
+    /// Skeleton JSON; without it the skeleton is discovered from the masks.
     #[arg(long)]
     skeleton: Option<PathBuf>,
+    /// Reference image of skeleton discovery (default: the most side-on, most complete mask).
+    #[arg(long)]
+    reference: Option<String>,
     /// A TOML configuration (a `run.toml` of an earlier run works); overrides --preset.
     #[arg(long)]
     config: Option<PathBuf>,
@@ -55,13 +58,16 @@ pub fn run(a: ReconstructArgs) -> anyhow::Result<()> {
             Preset::Paper => ReconstructConfig::paper(),
         },
     };
-    let Some(skeleton) = &a.skeleton else {
-        bail!("--skeleton is required: automatic skeleton discovery is not implemented yet");
-    };
     let bar: Arc<Mutex<Option<(String, ProgressBar)>>> = Arc::new(Mutex::new(None));
     let quiet = a.quiet;
     let bar2 = bar.clone();
-    let mut builder = Optimizer::builder().images(&a.images).skeleton_file(skeleton).config(config).seed(a.seed);
+    let mut builder = Optimizer::builder().images(&a.images).config(config).seed(a.seed);
+    match (&a.skeleton, &a.reference) {
+        (Some(_), Some(_)) => bail!("--reference picks the discovery reference; it cannot be used with --skeleton"),
+        (Some(s), None) => builder = builder.skeleton_file(s),
+        (None, Some(r)) => builder = builder.reference(r.clone()),
+        (None, None) => {}
+    }
     if let Some(m) = &a.masks {
         builder = builder.masks(m);
     }
@@ -91,6 +97,16 @@ pub fn run(a: ReconstructArgs) -> anyhow::Result<()> {
         })
         .build()?;
     let start = std::time::Instant::now();
+    if let Some(d) = opt.discovery()
+        && !quiet
+    {
+        println!(
+            "discovered a skeleton from {}: {} joints, {} symmetric bone pairs",
+            opt.inputs()[d.reference].name,
+            d.skeleton.num_joints(),
+            d.skeleton.symmetric_bone_pairs().len()
+        );
+    }
     let rec = opt.run()?;
     if let Ok(mut g) = bar.lock()
         && let Some((_, b)) = g.take()

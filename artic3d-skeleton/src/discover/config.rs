@@ -1,0 +1,61 @@
+//! Settings of skeleton discovery (serde, every field defaulted).
+
+use serde::{Deserialize, Serialize};
+
+/// Discovery settings. The defaults are the reference's constants where it has them.
+///
+/// ```
+/// let c: artic3d_skeleton::discover::DiscoveryConfig = serde_json::from_str("{}").unwrap();
+/// assert_eq!(c.junction_merge, 0.8);
+/// ```
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct DiscoveryConfig {
+    /// Junctions closer than this × the wider one's inscribed radius merge (reference 0.8).
+    pub junction_merge: f64,
+    /// Leaves inside this × a junction's inscribed radius are pruned (reference 1.0).
+    pub endpoint_prune: f64,
+    /// Lateral offset of a lifted limb pair, in units of the mask side (reference 0.05 of 512).
+    pub lateral_offset: f64,
+    /// Squared bone lengths of a symmetric pair must have a ratio in (1/r, r) (reference 2).
+    pub pair_length_ratio: f64,
+    /// Without part clusters, the squared lengths of two paired legs (whole chains) must
+    /// have a ratio in (1/r, r): looser than the reference's bone rule, as the far leg of a
+    /// side view is often foreshortened or bent.
+    pub leg_length_ratio: f64,
+    /// Without part clusters, paired limbs (legs) must both point within this angle
+    /// (degrees) of straight down in the reference image, measured from their branch point to
+    /// the end of their unbranched chain (an addition that stands in for the shared cluster).
+    pub pair_max_angle_deg: f64,
+    /// Without part clusters, two legs may branch off at different skeleton points no farther
+    /// apart than this × the wider point's inscribed radius.
+    pub pair_parent_distance: f64,
+    /// Leaves closer to their parent than this fraction of the mask side are pruned as spurs
+    /// (an addition: toes and contour bumps otherwise become bones).
+    pub min_leaf_fraction: f64,
+    /// Add a joint in the middle of every long leaf bone (an addition; the reference has only
+    /// junctions and endpoints, so legs cannot bend).
+    pub split_leaf_bones: bool,
+    /// A leaf bone is "long" when it is at least this × its parent's inscribed radius.
+    pub split_min_length: f64,
+    /// The smallest foreground area (pixels) of a usable mask's largest component.
+    pub min_area: usize,
+}
+
+impl Default for DiscoveryConfig {
+    fn default() -> Self {
+        Self {
+            junction_merge: 0.8,
+            endpoint_prune: 1.0,
+            lateral_offset: 0.05,
+            pair_length_ratio: 2.0,
+            leg_length_ratio: 4.0,
+            pair_max_angle_deg: 45.0,
+            pair_parent_distance: 1.5,
+            min_leaf_fraction: 0.04,
+            split_leaf_bones: true,
+            split_min_length: 2.0,
+            min_area: 64,
+        }
+    }
+}

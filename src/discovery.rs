@@ -1,0 +1,170 @@
+//! Skeleton discovery on files: masks (and optional part-cluster label maps) are cut to the
+//! optimiser's square working crop ([`artic3d_core::mask_crop`], the configuration's
+//! `crop_margin`), resampled to 512² and handed to [`artic3d_skeleton::discover`], so the
+//! discovered joints are in the units the optimiser uses whatever the input sizes. Also the
+//! overlay PNG.
+
+use std::path::{Path, PathBuf};
+
+use artic3d_core::{CoreError, Crop, InputImage, mask_box_crop};
+use artic3d_skeleton::discover::{Discovery, DiscoveryConfig, LabelMask, discover, overlay_rgb};
+
+/// Side of the square masks discovery works on (the reference's label-mask size).
+pub const DISCOVERY_SIZE: usize = 512;
+
+/// A mask read from disk: name, size, foreground.
+pub struct MaskFile {
+    /// File stem.
+    pub name: String,
+    /// Width.
+    pub width: u32,
+    /// Height.
+    pub height: u32,
+    /// `{0, 1}` per pixel.
+    pub mask: Vec<f32>,
+}
+
+fn image_err(path: &Path, e: impl std::fmt::Display) -> CoreError {
+    CoreError::Image { path: path.to_path_buf(), message: e.to_string() }
+}
+
+fn pngs(dir: &Path) -> Result<Vec<PathBuf>, CoreError> {
+    let rd = std::fs::read_dir(dir).map_err(|source| CoreError::Io { path: dir.to_path_buf(), source })?;
+    let mut files: Vec<PathBuf> = rd
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(CoreError::Input(format!("{}: no PNG masks", dir.display())));
+    }
+    Ok(files)
+}
+
+/// Reads every `*.png` of a folder as a mask (grey ≥ 128 = foreground), sorted by name.
+///
+/// # Errors
+/// An unreadable folder or image, or a folder without PNGs.
+pub fn read_masks(dir: &Path) -> Result<Vec<MaskFile>, CoreError> {
+    pngs(dir)?
+        .into_iter()
+        .map(|p| {
+            let img = image::open(&p).map_err(|e| image_err(&p, e))?.to_luma8();
+            let name = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            Ok(MaskFile {
+                name,
+                width: img.width(),
+                height: img.height(),
+                mask: img.pixels().map(|q| if q.0[0] >= 128 { 1.0 } else { 0.0 }).collect(),
+            })
+        })
+        .collect()
+}
+
+/// Reads `DIR/NAME.png` part-cluster label maps for the masks (grey value `k ≥ 1` = cluster
+/// `k − 1`, 0 = none; only pixels inside the mask count).
+///
+/// # Errors
+/// A missing or unreadable map, or one whose size differs from its mask.
+pub fn read_clusters(dir: &Path, masks: &[MaskFile]) -> Result<Vec<Vec<u8>>, CoreError> {
+    masks
+        .iter()
+        .map(|m| {
+            let p = dir.join(format!("{}.png", m.name));
+            let img = image::open(&p).map_err(|e| image_err(&p, e))?.to_luma8();
+            if img.dimensions() != (m.width, m.height) {
+                return Err(CoreError::Input(format!(
+                    "{}: cluster map is {:?}, the mask is {:?}",
+                    p.display(),
+                    img.dimensions(),
+                    (m.width, m.height)
+                )));
+            }
+            Ok(img.pixels().zip(&m.mask).map(|(q, &f)| if f > 0.0 { q.0[0] } else { 0 }).collect())
+        })
+        .collect()
+}
+
+/// The `DISCOVERY_SIZE`² label mask of one input: nearest-neighbour samples of its working
+/// crop (0 outside the image).
+pub fn crop_labels(name: &str, mask: &[f32], labels: Option<&[u8]>, width: u32, height: u32, margin: f64) -> (LabelMask, Crop) {
+    let crop = mask_box_crop(mask, width, height, margin);
+    let n = DISCOVERY_SIZE;
+    let step = crop.side / n as f64;
+    let mut out = vec![0u8; n * n];
+    for i in 0..n {
+        let sy = (crop.y0 + (i as f64 + 0.5) * step).floor();
+        for j in 0..n {
+            let sx = (crop.x0 + (j as f64 + 0.5) * step).floor();
+            if sx >= 0.0 && sy >= 0.0 && sx < f64::from(width) && sy < f64::from(height) {
+                let k = sy as usize * width as usize + sx as usize;
+                if mask[k] > 0.0 {
+                    out[i * n + j] = labels.map_or(1, |l| l[k].max(1));
+                }
+            }
+        }
+    }
+    (LabelMask { name: name.to_string(), width: n, height: n, labels: out }, crop)
+}
+
+/// Discovers a skeleton from masks (and clusters) already in memory.
+///
+/// # Errors
+/// See [`artic3d_skeleton::discover`].
+pub fn discover_masks(
+    masks: &[MaskFile],
+    clusters: Option<&[Vec<u8>]>,
+    reference: Option<&str>,
+    margin: f64,
+    config: &DiscoveryConfig,
+) -> Result<Discovery, CoreError> {
+    let label_masks: Vec<LabelMask> = masks
+        .iter()
+        .enumerate()
+        .map(|(i, m)| crop_labels(&m.name, &m.mask, clusters.map(|c| c[i].as_slice()), m.width, m.height, margin).0)
+        .collect();
+    Ok(discover(&label_masks, clusters.is_some(), reference, config)?)
+}
+
+/// Discovers a skeleton from the optimiser's inputs (masks only).
+///
+/// # Errors
+/// See [`artic3d_skeleton::discover`].
+pub fn discover_inputs(
+    inputs: &[InputImage],
+    reference: Option<&str>,
+    margin: f64,
+    config: &DiscoveryConfig,
+) -> Result<Discovery, CoreError> {
+    let masks: Vec<MaskFile> = inputs
+        .iter()
+        .map(|i| MaskFile { name: i.name.clone(), width: i.width, height: i.height, mask: i.mask.clone() })
+        .collect();
+    discover_masks(&masks, None, reference, margin, config)
+}
+
+/// Writes `DIR/skeleton.json` and `DIR/skeleton_overlay.png` (the reference mask, its pixel
+/// skeleton, bones coloured by part, joints; see [`overlay_rgb`]), each atomically.
+///
+/// # Errors
+/// I/O errors.
+pub fn write_discovery(dir: &Path, d: &Discovery) -> Result<(), CoreError> {
+    std::fs::create_dir_all(dir).map_err(|source| CoreError::Io { path: dir.to_path_buf(), source })?;
+    d.skeleton.write_json_file(dir.join("skeleton.json"))?;
+    write_overlay(&dir.join("skeleton_overlay.png"), d)
+}
+
+/// Writes the overlay PNG of a discovery.
+///
+/// # Errors
+/// I/O errors.
+pub fn write_overlay(path: &Path, d: &Discovery) -> Result<(), CoreError> {
+    let sk = &d.skeleton_2d;
+    let clusters = d.clusters_2d();
+    let rgb = overlay_rgb(&d.reference_mask.labels, sk, &clusters);
+    let img = image::RgbImage::from_raw(sk.width as u32, sk.height as u32, rgb)
+        .ok_or_else(|| CoreError::Format("overlay size".into()))?;
+    let tmp = path.with_extension("png.tmp");
+    img.save_with_format(&tmp, image::ImageFormat::Png).map_err(|e| image_err(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|source| CoreError::Io { path: path.to_path_buf(), source })
+}
