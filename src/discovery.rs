@@ -87,7 +87,14 @@ pub fn read_clusters(dir: &Path, masks: &[MaskFile]) -> Result<Vec<Vec<u8>>, Cor
 
 /// The `DISCOVERY_SIZE`² label mask of one input: nearest-neighbour samples of its working
 /// crop (0 outside the image).
-pub fn crop_labels(name: &str, mask: &[f32], labels: Option<&[u8]>, width: u32, height: u32, margin: f64) -> (LabelMask, Crop) {
+pub fn crop_labels(
+    name: &str,
+    mask: &[f32],
+    labels: Option<&[u8]>,
+    width: u32,
+    height: u32,
+    margin: f64,
+) -> (LabelMask, Crop) {
     let crop = mask_box_crop(mask, width, height, margin);
     let n = DISCOVERY_SIZE;
     let step = crop.side / n as f64;

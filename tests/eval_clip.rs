@@ -7,13 +7,12 @@
 //! `parity` test.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use candle_core::{Device, Tensor};
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+mod common;
+
+use common::{bin, root};
 
 fn fixtures() -> PathBuf {
     root().join("../shared/fixtures/parity")
@@ -51,47 +50,18 @@ fn tiny_clip(dir: &Path) {
 }
 
 fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("artic3d-evalclip-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    common::scratch("evalclip", name)
 }
 
 fn tiny_run(dir: &Path) -> PathBuf {
     let src = root().join("examples/data/fox");
-    for sub in ["images", "masks"] {
-        std::fs::create_dir_all(dir.join(sub)).unwrap();
-        for i in 0..3 {
-            let f = format!("{i:04}.png");
-            std::fs::copy(src.join(sub).join(&f), dir.join(sub).join(&f)).unwrap();
-        }
-    }
-    let mut cfg = artic3d::ReconstructConfig::fast();
-    cfg.size = 64;
-    cfg.faces_per_pixel = 4;
-    cfg.feature_grid = 16;
-    cfg.reg_level = 2;
-    cfg.export_level = 2;
-    cfg.azimuth_search.candidates = 4;
-    cfg.azimuth_search.tilts = vec![0.0];
-    cfg.azimuth_search.iters = 3;
-    cfg.azimuth_search.size = 32;
-    for s in cfg.joint_stages.iter_mut().chain(cfg.instance_stages.iter_mut()) {
-        s.iters = 2;
-        s.mesh_level = s.mesh_level.min(2);
-    }
-    std::fs::write(dir.join("tiny.toml"), artic3d::run_folder::config_to_toml(&cfg, 0).unwrap()).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_artic3d"))
+    common::demo_images(dir, &[0, 1, 2]);
+    let cfg = common::tiny_config(dir);
+    let out = bin()
         .arg("reconstruct")
         .args(["--images", dir.join("images").to_str().unwrap(), "--masks", dir.join("masks").to_str().unwrap()])
         .args(["--skeleton", src.join("skeleton.json").to_str().unwrap()])
-        .args([
-            "--config",
-            dir.join("tiny.toml").to_str().unwrap(),
-            "--out",
-            dir.join("run").to_str().unwrap(),
-            "--quiet",
-        ])
+        .args(["--config", cfg.to_str().unwrap(), "--out", dir.join("run").to_str().unwrap(), "--quiet"])
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -99,7 +69,7 @@ fn tiny_run(dir: &Path) -> PathBuf {
 }
 
 fn eval(dir: &Path, run: &Path, clip: &Path) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_artic3d"))
+    bin()
         .arg("eval")
         .args(["--run", run.to_str().unwrap()])
         .args(["--annotations", root().join("examples/data/fox/gt.json").to_str().unwrap()])
@@ -155,7 +125,7 @@ fn eval_computes_clip_similarity_over_36_views() {
 fn eval_without_weights_says_clip_was_skipped() {
     let dir = scratch("noclip");
     let run = tiny_run(&dir);
-    let out = Command::new(env!("CARGO_BIN_EXE_artic3d"))
+    let out = bin()
         .arg("eval")
         .args(["--run", run.to_str().unwrap()])
         .args(["--annotations", root().join("examples/data/fox/gt.json").to_str().unwrap()])

@@ -4,54 +4,18 @@
 //! exported pose, and clear errors on bad input.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_artic3d"))
-}
+mod common;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+use common::{bin, root, tiny_config};
 
 fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("artic3d-rec-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    common::scratch("rec", name)
 }
 
 /// Copies the first `n` demo images and masks into `dir/images`, `dir/masks`.
 fn demo_subset(dir: &Path, n: usize) {
-    let src = root().join("examples/data/fox");
-    for sub in ["images", "masks"] {
-        std::fs::create_dir_all(dir.join(sub)).unwrap();
-        for i in 0..n {
-            let f = format!("{i:04}.png");
-            std::fs::copy(src.join(sub).join(&f), dir.join(sub).join(&f)).unwrap();
-        }
-    }
-}
-
-/// A configuration small enough for a test: 64 px, a handful of iterations per stage.
-fn tiny_config(dir: &Path) -> PathBuf {
-    let mut cfg = artic3d::ReconstructConfig::fast();
-    cfg.size = 64;
-    cfg.faces_per_pixel = 4;
-    cfg.feature_grid = 16;
-    cfg.reg_level = 2;
-    cfg.export_level = 2;
-    cfg.azimuth_search.candidates = 4;
-    cfg.azimuth_search.tilts = vec![0.0];
-    cfg.azimuth_search.iters = 3;
-    cfg.azimuth_search.size = 32;
-    for s in cfg.joint_stages.iter_mut().chain(cfg.instance_stages.iter_mut()) {
-        s.iters = 2;
-        s.mesh_level = s.mesh_level.min(2);
-    }
-    let path = dir.join("tiny.toml");
-    std::fs::write(&path, artic3d::run_folder::config_to_toml(&cfg, 0).unwrap()).unwrap();
-    path
+    common::demo_images(dir, &(0..n).collect::<Vec<_>>());
 }
 
 fn reconstruct(dir: &Path, extra: &[&str]) -> std::process::Output {
@@ -119,7 +83,7 @@ fn writes_a_complete_run_folder() {
     let cfg2 = artic3d::run_folder::config_from_toml(&text).unwrap();
     assert_eq!(cfg2.size, 64);
     if let Some(validator) = std::env::var_os("ARTIC3D_GLTF_VALIDATOR") {
-        let out = Command::new("node").arg(validator).args(&glbs).output().unwrap();
+        let out = std::process::Command::new("node").arg(validator).args(&glbs).output().unwrap();
         assert!(out.status.success(), "glTF-Validator: {}", String::from_utf8_lossy(&out.stdout));
     } else {
         eprintln!("SKIPPED the Khronos glTF-Validator check: set ARTIC3D_GLTF_VALIDATOR (.ci/run does)");
@@ -133,18 +97,10 @@ fn bad_input_gets_clear_errors() {
     demo_subset(&dir, 2);
     let cfg = tiny_config(&dir);
     let cfg = cfg.to_str().unwrap();
-    // No skeleton.
-    let out = bin()
-        .args(["reconstruct", "--images"])
-        .arg(dir.join("images"))
-        .arg("--masks")
-        .arg(dir.join("masks"))
-        .arg("--out")
-        .arg(dir.join("run"))
-        .output()
-        .unwrap();
+    // --reference (discovery) together with --skeleton.
+    let out = reconstruct(&dir, &["--config", cfg, "--reference", "0000"]);
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--skeleton is required"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot be used with --skeleton"));
     // A missing mask.
     std::fs::remove_file(dir.join("masks/0001.png")).unwrap();
     let out = reconstruct(&dir, &["--config", cfg]);

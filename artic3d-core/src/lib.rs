@@ -25,7 +25,10 @@ mod texture;
 mod twins;
 
 pub use config::{AzimuthSearch, LossWeights, ReconstructConfig, StageConfig, Variable};
-pub use data::{Crop, InputImage, MIN_IMAGE_SIDE, Observations, downsample_mask, mask_box_crop, mask_crop, read_collection, resample};
+pub use data::{
+    Crop, InputImage, MIN_IMAGE_SIDE, Observations, downsample_mask, mask_box_crop, mask_crop, read_collection,
+    resample,
+};
 pub use error::{CoreError, Result};
 pub use euler::euler_to_matrix;
 pub use instance::{InstanceDetail, refine_instance};

@@ -1,8 +1,8 @@
 //! Skeleton discovery on drawn masks: a T, a plus, a rectangle with four legs and a tail, an
 //! ellipse; bad masks; random blobs never panic.
 
-use artic3d_skeleton::discover::{DiscoveryConfig, JointKind, LabelMask, discover, skeleton_2d};
 use artic3d_skeleton::SkeletonError;
+use artic3d_skeleton::discover::{DiscoveryConfig, JointKind, LabelMask, discover, skeleton_2d};
 use rand::{Rng, SeedableRng};
 
 fn cfg_plain() -> DiscoveryConfig {
@@ -29,7 +29,11 @@ fn t_shape_has_one_junction_and_three_leaves() {
     assert_eq!(sk.joints[0].kind, JointKind::Root);
     assert_eq!(sk.leaves().len(), 3);
     // The root sits at the crossing.
-    assert!((sk.joints[0].x as i64 - 100).abs() <= 12 && (sk.joints[0].y as i64 - 32).abs() <= 12, "{:?}", sk.joints[0]);
+    assert!(
+        (sk.joints[0].x as i64 - 100).abs() <= 12 && (sk.joints[0].y as i64 - 32).abs() <= 12,
+        "{:?}",
+        sk.joints[0]
+    );
     check_order(&sk.joints.iter().map(|j| j.parent).collect::<Vec<_>>());
 }
 
@@ -106,16 +110,16 @@ fn bad_masks_get_clear_errors() {
     let full = LabelMask::from_fn("full", 64, 64, |_, _| true);
     let good = LabelMask::from_fn("good", 64, 64, rect(10, 54, 20, 40));
     assert!(matches!(discover(&[], false, None, &cfg), Err(SkeletonError::NoMasks)));
-    let e = discover(&[empty.clone()], false, None, &cfg).unwrap_err().to_string();
+    let e = discover(std::slice::from_ref(&empty), false, None, &cfg).unwrap_err().to_string();
     assert!(e.contains("empty") && e.contains("mask empty"), "{e}");
-    let e = discover(&[full.clone()], false, None, &cfg).unwrap_err().to_string();
+    let e = discover(std::slice::from_ref(&full), false, None, &cfg).unwrap_err().to_string();
     assert!(e.contains("whole image"), "{e}");
     // Unusable masks are skipped when another one is usable.
     assert_eq!(discover(&[empty.clone(), full.clone(), good.clone()], false, None, &cfg).unwrap().reference, 2);
     // ...but an explicit bad reference is an error, and so is an unknown one.
     let e = discover(&[empty.clone(), good.clone()], false, Some("empty"), &cfg).unwrap_err().to_string();
     assert!(e.contains("empty"), "{e}");
-    let e = discover(&[good.clone()], false, Some("nope"), &cfg).unwrap_err();
+    let e = discover(std::slice::from_ref(&good), false, Some("nope"), &cfg).unwrap_err();
     assert!(matches!(e, SkeletonError::UnknownReference { .. }), "{e}");
     // Sizes must agree.
     let small = LabelMask::from_fn("small", 32, 32, rect(4, 28, 10, 20));

@@ -30,10 +30,18 @@ pub fn run(a: SkeletonArgs) -> anyhow::Result<()> {
     anyhow::ensure!(a.crop_margin >= 1.0 && a.crop_margin.is_finite(), "--crop-margin must be ≥ 1");
     let masks = read_masks(&a.masks).with_context(|| format!("reading masks from {}", a.masks.display()))?;
     let clusters = match &a.clusters {
-        Some(dir) => Some(read_clusters(dir, &masks).with_context(|| format!("reading clusters from {}", dir.display()))?),
+        Some(dir) => {
+            Some(read_clusters(dir, &masks).with_context(|| format!("reading clusters from {}", dir.display()))?)
+        }
         None => None,
     };
-    let d = discover_masks(&masks, clusters.as_deref(), a.reference.as_deref(), a.crop_margin, &DiscoveryConfig::default())?;
+    let d = discover_masks(
+        &masks,
+        clusters.as_deref(),
+        a.reference.as_deref(),
+        a.crop_margin,
+        &DiscoveryConfig::default(),
+    )?;
     write_discovery(&a.out, &d)?;
     let sk = &d.skeleton;
     println!(

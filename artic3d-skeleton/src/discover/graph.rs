@@ -117,7 +117,12 @@ pub fn skeleton_2d(fg: &[bool], width: usize, height: usize, cfg: &DiscoveryConf
         }
         let (cx, cy) = (cx / n, cy / n);
         let d = |i: usize| ((i % width) as f64 - cx).powi(2) + ((i / width) as f64 - cy).powi(2);
-        pixels.iter().copied().filter(|&i| r(i) >= max_r - 0.5).min_by(|&a, &b| d(a).total_cmp(&d(b))).unwrap_or(pixels[0])
+        pixels
+            .iter()
+            .copied()
+            .filter(|&i| r(i) >= max_r - 0.5)
+            .min_by(|&a, &b| d(a).total_cmp(&d(b)))
+            .unwrap_or(pixels[0])
     });
 
     // BFS shortest-path tree over the skeleton pixels.
@@ -143,7 +148,9 @@ pub fn skeleton_2d(fg: &[bool], width: usize, height: usize, cfg: &DiscoveryConf
     let mut node_of = vec![usize::MAX; width * height];
     let mut nodes = vec![Node { pixel: root, kind: JointKind::Root, parent: None, alive: true, merged: false }];
     node_of[root] = 0;
-    for (&p, kind) in junctions.iter().map(|p| (p, JointKind::Junction)).chain(endpoints.iter().map(|p| (p, JointKind::Endpoint))) {
+    for (&p, kind) in
+        junctions.iter().map(|p| (p, JointKind::Junction)).chain(endpoints.iter().map(|p| (p, JointKind::Endpoint)))
+    {
         if p != root && bfs_parent[p] != usize::MAX {
             node_of[p] = nodes.len();
             nodes.push(Node { pixel: p, kind, parent: None, alive: true, merged: false });
@@ -227,7 +234,8 @@ pub fn skeleton_2d(fg: &[bool], width: usize, height: usize, cfg: &DiscoveryConf
             }
             h
         };
-        let centres: Vec<usize> = (0..nodes.len()).filter(|&n| nodes[n].alive && nodes[n].kind != JointKind::Endpoint).collect();
+        let centres: Vec<usize> =
+            (0..nodes.len()).filter(|&n| nodes[n].alive && nodes[n].kind != JointKind::Endpoint).collect();
         let prune: Vec<usize> = (1..nodes.len())
             .filter(|&n| nodes[n].alive && !has_child[n])
             .filter(|&n| {
@@ -275,7 +283,13 @@ pub fn skeleton_2d(fg: &[bool], width: usize, height: usize, cfg: &DiscoveryConf
             if path.len() >= 4 && length >= cfg.split_min_length * r(nodes[parent].pixel).max(1.0) {
                 let mid = path[path.len() / 2];
                 let m = nodes.len();
-                nodes.push(Node { pixel: mid, kind: JointKind::Midpoint, parent: Some(parent), alive: true, merged: false });
+                nodes.push(Node {
+                    pixel: mid,
+                    kind: JointKind::Midpoint,
+                    parent: Some(parent),
+                    alive: true,
+                    merged: false,
+                });
                 nodes[leaf].parent = Some(m);
             }
         }

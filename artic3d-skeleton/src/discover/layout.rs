@@ -49,7 +49,8 @@ pub(crate) fn layouts(masks: &[LabelMask], clusters: bool) -> Layouts {
             .map(|i| (i % m.width, i / m.width))
             .collect()
     };
-    let centres: Vec<(f64, f64)> = comps.iter().map(|(m, _)| centroid(pix(m, None).into_iter()).unwrap_or((0.0, 0.0))).collect();
+    let centres: Vec<(f64, f64)> =
+        comps.iter().map(|(m, _)| centroid(pix(m, None).into_iter()).unwrap_or((0.0, 0.0))).collect();
     let mut facing = vec![1.0; n];
     let mut dx = vec![Vec::new(); n];
     if clusters {
@@ -123,6 +124,7 @@ pub(crate) fn layouts(masks: &[LabelMask], clusters: bool) -> Layouts {
             }
         })
         .collect();
-    let normalised = comps.into_iter().enumerate().map(|(i, (m, _))| if facing[i] < 0.0 { m.flipped() } else { m }).collect();
+    let normalised =
+        comps.into_iter().enumerate().map(|(i, (m, _))| if facing[i] < 0.0 { m.flipped() } else { m }).collect();
     Layouts { layouts, normalised }
 }

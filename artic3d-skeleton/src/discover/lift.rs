@@ -87,8 +87,7 @@ pub(crate) fn lift(
         .collect();
 
     let off = cfg.lateral_offset;
-    loop {
-        let Some((i1, i2)) = find_pair(&joints, &bones, labels.is_some(), cfg) else { break };
+    while let Some((i1, i2)) = find_pair(&joints, &bones, labels.is_some(), cfg) {
         // Limbs from two nearby branch points hang from the one nearer the root.
         let p = joints[i1].parent.min(joints[i2].parent);
         joints[i1].parent = p;
@@ -222,7 +221,7 @@ fn find_pair(joints: &[J], bones: &[B], clusters: bool, cfg: &DiscoveryConfig) -
         let d = limb(c);
         d[1] / d[0].hypot(d[1]).max(1e-12) >= cos_down
     };
-    let mut best: Option<((bool, f64), (usize, usize))> = None;
+    let mut best: Option<((u8, f64), (usize, usize))> = None;
     for i1 in 1..joints.len() {
         for i2 in i1 + 1..joints.len() {
             if joints[i1].pos[0] != 0.0 || joints[i2].pos[0] != 0.0 {
@@ -261,7 +260,8 @@ fn find_pair(joints: &[J], bones: &[B], clusters: bool, cfg: &DiscoveryConfig) -
             if !(ratio > 1.0 / bound && ratio < bound) {
                 continue;
             }
-            let cost = (p1 != p2, ratio.ln().abs());
+            // Cost: a second branch point (0 or 1), then how far the lengths differ.
+            let cost = (u8::from(p1 != p2), ratio.ln().abs());
             if best.as_ref().is_none_or(|(b, _)| cost.0 < b.0 || (cost.0 == b.0 && cost.1 < b.1)) {
                 best = Some((cost, (i1, i2)));
             }

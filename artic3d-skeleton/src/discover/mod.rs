@@ -95,7 +95,12 @@ fn unusable(mask: &LabelMask, area: usize, cfg: &DiscoveryConfig) -> Option<Stri
 /// # Errors
 /// No masks, masks of different sizes, an unknown reference, or no usable mask (empty, tiny,
 /// all-foreground, or without a skeleton branch).
-pub fn discover(masks: &[LabelMask], clusters: bool, reference: Option<&str>, cfg: &DiscoveryConfig) -> Result<Discovery> {
+pub fn discover(
+    masks: &[LabelMask],
+    clusters: bool,
+    reference: Option<&str>,
+    cfg: &DiscoveryConfig,
+) -> Result<Discovery> {
     let first = masks.first().ok_or(SkeletonError::NoMasks)?;
     for m in masks {
         if (m.width, m.height) != (first.width, first.height) || m.labels.len() != m.width * m.height {
@@ -130,10 +135,18 @@ pub fn discover(masks: &[LabelMask], clusters: bool, reference: Option<&str>, cf
     };
     let side_view = lay.layouts[reference].azimuth.abs() >= std::f64::consts::FRAC_PI_4;
     let ref_mask = lay.normalised[reference].clone();
-    let (mut skeleton, joint_sources) = lift::lift(&sk2d, clusters.then_some(ref_mask.labels.as_slice()), side_view, cfg)?;
+    let (mut skeleton, joint_sources) =
+        lift::lift(&sk2d, clusters.then_some(ref_mask.labels.as_slice()), side_view, cfg)?;
     skeleton.azimuth = lay.layouts.iter().map(|l| l.azimuth).collect();
     skeleton.image_names = Some(masks.iter().map(|m| m.name.clone()).collect());
-    Ok(Discovery { skeleton, joint_sources, reference, skeleton_2d: sk2d, reference_mask: ref_mask, layouts: lay.layouts })
+    Ok(Discovery {
+        skeleton,
+        joint_sources,
+        reference,
+        skeleton_2d: sk2d,
+        reference_mask: ref_mask,
+        layouts: lay.layouts,
+    })
 }
 
 /// Lifted limb pairs that hang from their parent (legs): pairs of joints at ±X whose parent
@@ -153,10 +166,8 @@ fn down_leaves(sk: &Skeleton2d) -> usize {
             while a != 0 && children[a].len() == 1 {
                 a = sk.joints[a].parent;
             }
-            let (dx, dy) = (
-                sk.joints[leaf].x as f64 - sk.joints[a].x as f64,
-                sk.joints[leaf].y as f64 - sk.joints[a].y as f64,
-            );
+            let (dx, dy) =
+                (sk.joints[leaf].x as f64 - sk.joints[a].x as f64, sk.joints[leaf].y as f64 - sk.joints[a].y as f64);
             dy > 0.0 && dy >= dx.abs()
         })
         .count()
@@ -168,11 +179,15 @@ fn choose_reference(
     cfg: &DiscoveryConfig,
     skeleton_of: &dyn Fn(usize) -> Result<Skeleton2d>,
 ) -> Result<(usize, Skeleton2d)> {
-    let usable: Vec<usize> = (0..masks.len()).filter(|&i| unusable(&masks[i], layouts[i].area, cfg).is_none()).collect();
+    let usable: Vec<usize> =
+        (0..masks.len()).filter(|&i| unusable(&masks[i], layouts[i].area, cfg).is_none()).collect();
     if usable.is_empty() {
         let i = 0;
         let reason = unusable(&masks[i], layouts[i].area, cfg).unwrap_or_default();
-        return Err(SkeletonError::Discovery { image: masks[i].name.clone(), reason: format!("{reason} (and no other mask is usable)") });
+        return Err(SkeletonError::Discovery {
+            image: masks[i].name.clone(),
+            reason: format!("{reason} (and no other mask is usable)"),
+        });
     }
     let whole: Vec<usize> = usable.iter().copied().filter(|&i| !layouts[i].touches_border).collect();
     let mut pool = if whole.is_empty() { usable } else { whole };
