@@ -75,7 +75,8 @@ impl SilhouetteOp {
                 let base = ((b * h + row) * w + col) * k;
                 let mut prod = T::ONE;
                 for &id in &fr.ids[base..base + k] {
-                    if id == EMPTY {
+                    // Once the product is exactly 0 the remaining factors cannot change it.
+                    if id == EMPTY || prod == T::ZERO {
                         break;
                     }
                     let Some(f) = setups[id as usize].as_ref() else { continue };
@@ -120,7 +121,16 @@ impl SilhouetteOp {
                         let dist = if inside { -d2 } else { d2 };
                         let keep = one_minus_p(dist * inv_sigma);
                         prod *= keep;
+                        // Every fragment's gradient is proportional to the full product: once
+                        // it is exactly 0 (a pixel deep inside the silhouette) the pixel
+                        // contributes exactly nothing.
+                        if prod == T::ZERO {
+                            break;
+                        }
                         layer.push((id, inside, edge, t, q, T::ONE - keep));
+                    }
+                    if prod == T::ZERO {
+                        continue;
                     }
                     for &(id, inside, edge, t, q, p) in &layer {
                         // dα/d dist = −p (1 − α) / σ; d dist / d d² = ∓1.
