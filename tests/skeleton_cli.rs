@@ -104,6 +104,31 @@ fn skeleton_command_errors_are_clear() {
     .unwrap();
     let out = skeleton_cmd(&m, &dir.join("sizes"), &[]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // Part-cluster maps: the left half of every animal is cluster 0, the right half cluster 1.
+    let clusters = dir.join("clusters");
+    std::fs::create_dir_all(&clusters).unwrap();
+    for f in ["0000", "0001", "0002"] {
+        let mask = image::open(m.join(format!("{f}.png"))).unwrap().to_luma8();
+        let w = mask.width();
+        let map = image::GrayImage::from_fn(w, mask.height(), |x, y| {
+            image::Luma([if mask.get_pixel(x, y).0[0] >= 128 { if x < w / 2 { 1 } else { 2 } } else { 0 }])
+        });
+        map.save(clusters.join(format!("{f}.png"))).unwrap();
+    }
+    let three = dir.join("three");
+    std::fs::create_dir_all(&three).unwrap();
+    for f in ["0000.png", "0001.png", "0002.png"] {
+        std::fs::copy(m.join(f), three.join(f)).unwrap();
+    }
+    let out = skeleton_cmd(&three, &dir.join("clustered"), &["--clusters", clusters.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = Skeleton::from_json_file(dir.join("clustered/skeleton.json")).unwrap();
+    assert!(s.part_clusters.iter().all(|&c| c < 2), "{:?}", s.part_clusters);
+    // A cluster map of the wrong size.
+    image::GrayImage::new(10, 10).save(clusters.join("0001.png")).unwrap();
+    let out = skeleton_cmd(&three, &dir.join("badclusters"), &["--clusters", clusters.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("cluster map"), "{err}");
     // A folder without masks.
     let empty = dir.join("nothing");
     std::fs::create_dir_all(&empty).unwrap();
