@@ -52,11 +52,63 @@ pub trait Real:
     /// An integer key with the same order as the value, for non-negative values that are not
     /// NaN (+0.0 and positive numbers, +∞ included). Used to sort fragments by depth.
     fn order_key(self) -> u64;
+    /// A fragment's (depth, face id) packed into one integer that orders like the pair
+    /// (`u64` for `f32` depths, whose keys fit 32 bits; `u128` for `f64`).
+    type Packed: FragmentKey;
+}
+
+/// A packed (depth key, face id): one integer compare instead of a tuple compare, and half
+/// the memory for `f32`.
+pub trait FragmentKey: Copy + Ord + Send + Sync + Debug + 'static {
+    /// The key of a pixel a face does not reach: after every real depth, before
+    /// [`FragmentKey::pack`]`(NONE_KEY, id)` for every id > 0.
+    const NONE: Self;
+    /// Packs an order key (below the type's none-key) and a face id.
+    fn pack(key: u64, id: u32) -> Self;
+    /// The none-key a non-candidate carries (packed with its id).
+    fn none_with(id: u32) -> Self;
+    /// The face id.
+    fn id(self) -> u32;
+}
+
+impl FragmentKey for u64 {
+    const NONE: Self = (u32::MAX as u64) << 32;
+    #[inline]
+    fn pack(key: u64, id: u32) -> Self {
+        debug_assert!(key < u64::from(u32::MAX));
+        (key << 32) | u64::from(id)
+    }
+    #[inline]
+    fn none_with(id: u32) -> Self {
+        Self::NONE | u64::from(id)
+    }
+    #[inline]
+    fn id(self) -> u32 {
+        self as u32
+    }
+}
+
+impl FragmentKey for u128 {
+    const NONE: Self = (u64::MAX as u128) << 32;
+    #[inline]
+    fn pack(key: u64, id: u32) -> Self {
+        debug_assert!(key < u64::MAX);
+        (u128::from(key) << 32) | u128::from(id)
+    }
+    #[inline]
+    fn none_with(id: u32) -> Self {
+        Self::NONE | u128::from(id)
+    }
+    #[inline]
+    fn id(self) -> u32 {
+        self as u32
+    }
 }
 
 macro_rules! impl_real {
-    ($t:ty) => {
+    ($t:ty, $packed:ty) => {
         impl Real for $t {
+            type Packed = $packed;
             const ZERO: Self = 0.0;
             const ONE: Self = 1.0;
             #[inline]
@@ -91,5 +143,5 @@ macro_rules! impl_real {
         }
     };
 }
-impl_real!(f32);
-impl_real!(f64);
+impl_real!(f32, u64);
+impl_real!(f64, u128);

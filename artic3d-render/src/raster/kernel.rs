@@ -5,12 +5,10 @@
 use rayon::prelude::*;
 
 use super::geometry::{FaceSetup, barycentric, floor_index, is_inside, setup_face};
-use crate::real::Real;
+use crate::real::{FragmentKey, Real};
 
 /// Marks an unused fragment slot.
 pub(crate) const EMPTY: u32 = u32::MAX;
-/// Key of a pixel the face does not reach (larger than any depth key).
-const NO_CANDIDATE: u64 = u64::MAX;
 /// Rows per band: the unit of binning and of parallel work.
 pub(crate) const BAND_ROWS: usize = 8;
 
@@ -110,13 +108,13 @@ fn rasterize_band<T: Real>(
     // Candidate lists per pixel: appended while not full, then a max-heap whose root (the
     // farthest entry) a nearer candidate replaces; sorted once at the end of the band. Stale
     // list entries are never read (`counts`).
-    scratch.lists.resize(ids.len(), (0, EMPTY));
+    scratch.lists.resize(ids.len(), T::Packed::NONE);
     scratch.counts.clear();
     scratch.counts.resize(rows * p.width, 0);
     scratch.limits.clear();
-    // (NO_CANDIDATE, 0) orders before every non-candidate (NO_CANDIDATE, id) and after every
-    // real candidate.
-    scratch.limits.resize(rows * p.width, (NO_CANDIDATE, 0));
+    // NONE orders before every non-candidate (NONE | id, id > 0) and after every real
+    // candidate.
+    scratch.limits.resize(rows * p.width, T::Packed::NONE);
     scratch.row_z.resize(p.width + LANES, T::ZERO);
     let Scratch { lists, counts, limits, row_z, .. } = scratch;
     let blur = T::of(p.blur_px);
@@ -131,7 +129,8 @@ fn rasterize_band<T: Real>(
             let row = (y - y_start) * p.width;
             let n = xb - xa + 1;
             // Skip rows where every pixel's list is full of nearer fragments.
-            if limits[row + xa..=row + xb].iter().all(|l| l.0 < zmin_key) {
+            let nearest = T::Packed::pack(zmin_key, 0);
+            if limits[row + xa..=row + xb].iter().all(|l| *l < nearest) {
                 continue;
             }
             row_depths(f, T::of(xa as f64 + 0.5), py, blur, p.perspective, &mut row_z[..n.div_ceil(LANES) * LANES]);
@@ -139,11 +138,15 @@ fn rasterize_band<T: Real>(
                 let pix = row + xa + j;
                 // `+ 0` turns a −0.0 into +0.0, whose key orders correctly; +∞ marks
                 // non-candidates and orders after every finite depth.
-                let key = if z < T::of(f64::INFINITY) { (z + T::ZERO).order_key() } else { NO_CANDIDATE };
-                // Non-candidates carry NO_CANDIDATE; a full list whose farthest entry orders
+                let key = if z < T::of(f64::INFINITY) {
+                    T::Packed::pack((z + T::ZERO).order_key(), id)
+                } else {
+                    T::Packed::none_with(id)
+                };
+                // Non-candidates carry the none-key; a full list whose farthest entry orders
                 // before the candidate (depth, then face id) cannot take it.
-                if (key, id) < limits[pix] {
-                    push(&mut lists[pix * k..(pix + 1) * k], &mut counts[pix], &mut limits[pix], key, id);
+                if key < limits[pix] {
+                    push(&mut lists[pix * k..(pix + 1) * k], &mut counts[pix], &mut limits[pix], key);
                 }
             }
         }
@@ -156,7 +159,7 @@ fn rasterize_band<T: Real>(
         list.sort_unstable();
         let out = &mut ids[pix * k..(pix + 1) * k];
         for (o, e) in out.iter_mut().zip(list.iter()) {
-            *o = e.1;
+            *o = e.id();
         }
     }
 }
@@ -219,19 +222,19 @@ fn row_depths<T: Real>(f: &FaceSetup<T>, x0: T, py: T, blur: T, perspective: boo
 const LANES: usize = 8;
 
 /// Per-thread buffers reused across bands.
-pub(crate) struct Scratch<T> {
-    /// Per pixel: (depth key, face id) entries; a max-heap once full.
-    lists: Vec<(u64, u32)>,
+pub(crate) struct Scratch<T: Real> {
+    /// Per pixel: packed (depth key, face id) entries; a max-heap once full.
+    lists: Vec<T::Packed>,
     counts: Vec<u8>,
-    /// The farthest entry of a full list (NO_CANDIDATE while not full).
-    limits: Vec<(u64, u32)>,
+    /// The farthest entry of a full list (the none-key while not full).
+    limits: Vec<T::Packed>,
     /// The band's faces ordered by nearest corner depth.
     order: Vec<(u64, u32)>,
     /// Candidate depths along one row of one face (+∞ for non-candidates).
     row_z: Vec<T>,
 }
 
-impl<T> Default for Scratch<T> {
+impl<T: Real> Default for Scratch<T> {
     fn default() -> Self {
         Self { lists: Vec::new(), counts: Vec::new(), limits: Vec::new(), order: Vec::new(), row_z: Vec::new() }
     }
@@ -269,16 +272,16 @@ fn row_span<T: Real>(f: &FaceSetup<T>, py: T, width: usize) -> Option<(usize, us
     (lo <= hi).then_some((lo as usize, hi as usize))
 }
 
-/// Adds candidate `(key, id)` to a list of capacity `list.len()`. While not full, entries
-/// are appended; when the list fills it becomes a max-heap on (key, id), so the farthest
-/// entry is at the root and a nearer candidate replaces it in O(log K). `limit` mirrors the
-/// root once full. The caller has checked `(key, id) < limit`.
+/// Adds a candidate to a list of capacity `list.len()`. While not full, entries are
+/// appended; when the list fills it becomes a max-heap, so the farthest entry is at the root
+/// and a nearer candidate replaces it in O(log K). `limit` mirrors the root once full. The
+/// caller has checked `key < limit`.
 #[inline]
-fn push(list: &mut [(u64, u32)], count: &mut u8, limit: &mut (u64, u32), key: u64, id: u32) {
+fn push<P: FragmentKey>(list: &mut [P], count: &mut u8, limit: &mut P, key: P) {
     let n = *count as usize;
     let k = list.len();
     if n < k {
-        list[n] = (key, id);
+        list[n] = key;
         *count += 1;
         if n + 1 == k {
             for i in (0..k / 2).rev() {
@@ -288,13 +291,13 @@ fn push(list: &mut [(u64, u32)], count: &mut u8, limit: &mut (u64, u32), key: u6
         }
         return;
     }
-    list[0] = (key, id);
+    list[0] = key;
     sift_down(list, 0);
     *limit = list[0];
 }
 
 #[inline]
-fn sift_down(heap: &mut [(u64, u32)], mut i: usize) {
+fn sift_down<P: FragmentKey>(heap: &mut [P], mut i: usize) {
     let n = heap.len();
     loop {
         let l = 2 * i + 1;
