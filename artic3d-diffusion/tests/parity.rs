@@ -72,48 +72,30 @@ fn weights(dir: &Path, case: &Value) -> Weights {
     Weights::load(&dir.join(case["weights"].as_str().unwrap()), DType::F32, &Device::Cpu).unwrap()
 }
 
+/// Compares every computed output with the case's reference of the same role.
+fn check_outputs(io: &HashMap<String, Tensor>, case: &Value, outputs: &[(&str, &Tensor)]) -> Vec<(String, f64)> {
+    outputs
+        .iter()
+        .map(|&(role, got)| (role.to_string(), compare(role, got, tensor(io, case, "outputs", role), case)))
+        .collect()
+}
+
+fn config(dir: &Path, case: &Value) -> ClipConfig {
+    ClipConfig::from_file(&dir.join(case["config"].as_str().unwrap())).unwrap()
+}
+
 fn run_clip_vision(dir: &Path, case: &Value) -> Vec<(String, f64)> {
-    let cfg = ClipConfig::from_file(&dir.join(case["config"].as_str().unwrap())).unwrap().vision.unwrap();
-    let model = ClipVisionModel::new(&weights(dir, case), &cfg).unwrap();
+    let model = ClipVisionModel::new(&weights(dir, case), &config(dir, case).vision.unwrap()).unwrap();
     let io = io(dir, case);
     let out = model.forward(tensor(&io, case, "inputs", "pixel_values")).unwrap();
-    vec![
-        (
-            "image_embeds".into(),
-            compare("image_embeds", &out.image_embeds, tensor(&io, case, "outputs", "image_embeds"), case),
-        ),
-        (
-            "last_hidden_state".into(),
-            compare(
-                "last_hidden_state",
-                &out.last_hidden_state,
-                tensor(&io, case, "outputs", "last_hidden_state"),
-                case,
-            ),
-        ),
-    ]
+    check_outputs(&io, case, &[("image_embeds", &out.image_embeds), ("last_hidden_state", &out.last_hidden_state)])
 }
 
 fn run_clip_text_proj(dir: &Path, case: &Value) -> Vec<(String, f64)> {
-    let cfg = ClipConfig::from_file(&dir.join(case["config"].as_str().unwrap())).unwrap().text.unwrap();
-    let model = ClipTextModel::new(&weights(dir, case), &cfg).unwrap();
+    let model = ClipTextModel::new(&weights(dir, case), &config(dir, case).text.unwrap()).unwrap();
     let io = io(dir, case);
     let out = model.forward(tensor(&io, case, "inputs", "input_ids")).unwrap();
-    vec![
-        (
-            "text_embeds".into(),
-            compare("text_embeds", &out.text_embeds, tensor(&io, case, "outputs", "text_embeds"), case),
-        ),
-        (
-            "last_hidden_state".into(),
-            compare(
-                "last_hidden_state",
-                &out.last_hidden_state,
-                tensor(&io, case, "outputs", "last_hidden_state"),
-                case,
-            ),
-        ),
-    ]
+    check_outputs(&io, case, &[("text_embeds", &out.text_embeds), ("last_hidden_state", &out.last_hidden_state)])
 }
 
 fn run_tokenizer(dir: &Path, case: &Value) -> Vec<(String, f64)> {
