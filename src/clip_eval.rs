@@ -77,7 +77,7 @@ fn canonical_vertices(inst: &LoadedInstance) -> Result<Vec<Vec3>, CoreError> {
 /// Degenerate geometry.
 pub fn orbit_renders(inst: &LoadedInstance, size: usize) -> Result<Vec<RgbImage>, CoreError> {
     let verts = canonical_vertices(inst)?;
-    let faces = artic3d_render::Faces::new(inst.faces.clone(), verts.len())?;
+    let faces = artic3d_render::Faces::new(inst.asset.faces.clone(), verts.len())?;
     let mut out = Vec::with_capacity(CLIP_VIEWS);
     for k in 0..CLIP_VIEWS {
         let az = 360.0 * k as f64 / CLIP_VIEWS as f64;

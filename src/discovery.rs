@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-use artic3d_core::{CoreError, Crop, InputImage, mask_box_crop};
+use artic3d_core::{CoreError, InputImage, mask_box_crop};
 use artic3d_skeleton::discover::{Discovery, DiscoveryConfig, LabelMask, discover, overlay_rgb};
 
 /// Side of the square masks discovery works on (the reference's label-mask size).
@@ -87,14 +87,7 @@ pub fn read_clusters(dir: &Path, masks: &[MaskFile]) -> Result<Vec<Vec<u8>>, Cor
 
 /// The `DISCOVERY_SIZE`² label mask of one input: nearest-neighbour samples of its working
 /// crop (0 outside the image).
-pub fn crop_labels(
-    name: &str,
-    mask: &[f32],
-    labels: Option<&[u8]>,
-    width: u32,
-    height: u32,
-    margin: f64,
-) -> (LabelMask, Crop) {
+pub fn crop_labels(name: &str, mask: &[f32], labels: Option<&[u8]>, width: u32, height: u32, margin: f64) -> LabelMask {
     let crop = mask_box_crop(mask, width, height, margin);
     let n = DISCOVERY_SIZE;
     let step = crop.side / n as f64;
@@ -111,7 +104,7 @@ pub fn crop_labels(
             }
         }
     }
-    (LabelMask { name: name.to_string(), width: n, height: n, labels: out }, crop)
+    LabelMask { name: name.to_string(), width: n, height: n, labels: out }
 }
 
 /// Discovers a skeleton from masks (and clusters) already in memory.
@@ -128,7 +121,7 @@ pub fn discover_masks(
     let label_masks: Vec<LabelMask> = masks
         .iter()
         .enumerate()
-        .map(|(i, m)| crop_labels(&m.name, &m.mask, clusters.map(|c| c[i].as_slice()), m.width, m.height, margin).0)
+        .map(|(i, m)| crop_labels(&m.name, &m.mask, clusters.map(|c| c[i].as_slice()), m.width, m.height, margin))
         .collect();
     Ok(discover(&label_masks, clusters.is_some(), reference, config)?)
 }
@@ -143,11 +136,9 @@ pub fn discover_inputs(
     margin: f64,
     config: &DiscoveryConfig,
 ) -> Result<Discovery, CoreError> {
-    let masks: Vec<MaskFile> = inputs
-        .iter()
-        .map(|i| MaskFile { name: i.name.clone(), width: i.width, height: i.height, mask: i.mask.clone() })
-        .collect();
-    discover_masks(&masks, None, reference, margin, config)
+    let label_masks: Vec<LabelMask> =
+        inputs.iter().map(|i| crop_labels(&i.name, &i.mask, None, i.width, i.height, margin)).collect();
+    Ok(discover(&label_masks, false, reference, config)?)
 }
 
 /// Writes `DIR/skeleton.json` and `DIR/skeleton_overlay.png` (the reference mask, its pixel

@@ -1,7 +1,7 @@
 //! Evaluating a run folder against annotations: keypoint-transfer PCK (three protocols),
-//! mask IoU at the input resolution and CLIP similarity ([`crate::clip_eval`]). Everything is read back from the files a run wrote
-//! (`instances/NAME.glb` skinned at its own pose, `instances/NAME.json` cameras), exactly
-//! as a user's tool would see them.
+//! mask IoU at the input resolution and CLIP similarity ([`crate::clip_eval`]). Everything
+//! is read back from the files a run wrote (`instances/NAME.glb` skinned at its own pose,
+//! `instances/NAME.json` cameras), exactly as a user's tool would see them.
 
 use std::path::Path;
 
@@ -62,9 +62,7 @@ pub struct LoadedInstance {
     pub record: InstanceRecord,
     /// Skinned positions at the exported pose.
     pub positions: Vec<[f32; 3]>,
-    /// Faces.
-    pub faces: Vec<[u32; 3]>,
-    /// The GLB as loaded (materials, textures, vertex colours).
+    /// The GLB as loaded (faces, materials, textures, vertex colours).
     pub asset: Asset,
 }
 
@@ -85,7 +83,7 @@ pub fn load_instances(run: &Path) -> Result<Vec<LoadedInstance>, CoreError> {
             serde_json::from_str(&text).map_err(|e| CoreError::Format(format!("{}: {e}", j.display())))?;
         let asset = Asset::load(&j.with_extension("glb"))?;
         let positions = asset.pose(None, 0.0).iter().map(|p| [p.x, p.y, p.z]).collect();
-        out.push(LoadedInstance { record, positions, faces: asset.faces.clone(), asset });
+        out.push(LoadedInstance { record, positions, asset });
     }
     if out.is_empty() {
         return Err(CoreError::Input(format!("{}: no instances", dir.display())));
@@ -101,7 +99,7 @@ fn project(inst: &LoadedInstance) -> Result<(ProjectedInstance, Vec<f32>), CoreE
     let verts = Tensor::from_vec(flat, (1, nv, 3), &Device::Cpu)?;
     let screen = artic3d_render::Camera::project(std::slice::from_ref(cam), &verts)?;
     let [w, h] = inst.record.image_size;
-    let faces = Faces::new(inst.faces.clone(), nv)?;
+    let faces = Faces::new(inst.asset.faces.clone(), nv)?;
     let frags = rasterize(&screen, &faces, &RasterSettings::new(w as usize, h as usize))?;
     let frame = hard_render(&screen, &frags)?.remove(0);
     let visible = frame.vertex_visibility(faces.indices(), nv);

@@ -61,7 +61,7 @@ pub trait Real:
 /// the memory for `f32`.
 pub trait FragmentKey: Copy + Ord + Send + Sync + Debug + 'static {
     /// The key of a pixel a face does not reach: after every real depth, before
-    /// [`FragmentKey::pack`]`(NONE_KEY, id)` for every id > 0.
+    /// [`FragmentKey::none_with`]`(id)` for every id > 0.
     const NONE: Self;
     /// Packs an order key (below the type's none-key) and a face id.
     fn pack(key: u64, id: u32) -> Self;

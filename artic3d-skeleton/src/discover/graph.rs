@@ -82,6 +82,15 @@ struct Node {
     merged: bool,
 }
 
+/// Whether each node is the parent of a surviving node.
+fn has_alive_child(nodes: &[Node]) -> Vec<bool> {
+    let mut h = vec![false; nodes.len()];
+    for p in nodes.iter().filter(|n| n.alive).filter_map(|n| n.parent) {
+        h[p] = true;
+    }
+    h
+}
+
 /// Computes the 2D skeleton of a foreground mask.
 ///
 /// # Errors
@@ -225,15 +234,7 @@ pub fn skeleton_2d(fg: &[bool], width: usize, height: usize, cfg: &DiscoveryConf
     // and spurs shorter than `min_leaf_fraction` of the mask side; repeat, as a pruned
     // endpoint can leave its junction a short leaf.
     loop {
-        let has_child: Vec<bool> = {
-            let mut h = vec![false; nodes.len()];
-            for n in nodes.iter().filter(|n| n.alive) {
-                if let Some(p) = n.parent {
-                    h[p] = true;
-                }
-            }
-            h
-        };
+        let has_child = has_alive_child(&nodes);
         let centres: Vec<usize> =
             (0..nodes.len()).filter(|&n| nodes[n].alive && nodes[n].kind != JointKind::Endpoint).collect();
         let prune: Vec<usize> = (1..nodes.len())
@@ -258,15 +259,7 @@ pub fn skeleton_2d(fg: &[bool], width: usize, height: usize, cfg: &DiscoveryConf
 
     // Mid-joints on long leaf bones (an addition: legs get a knee, tails and necks a bend).
     if cfg.split_leaf_bones {
-        let has_child: Vec<bool> = {
-            let mut h = vec![false; nodes.len()];
-            for n in nodes.iter().filter(|n| n.alive) {
-                if let Some(p) = n.parent {
-                    h[p] = true;
-                }
-            }
-            h
-        };
+        let has_child = has_alive_child(&nodes);
         let leaves: Vec<usize> = (1..nodes.len()).filter(|&n| nodes[n].alive && !has_child[n]).collect();
         for leaf in leaves {
             let Some(parent) = nodes[leaf].parent else { continue };

@@ -133,8 +133,7 @@ pub(crate) fn lift(
         }
         // A non-root parent with exactly these two children splits into a left and a right
         // copy (hips and shoulders of a quadruped whose limbs branch off the spine).
-        let kids: Vec<usize> = (1..joints.len()).filter(|&c| joints[c].parent == p).collect();
-        if p != 0 && kids.len() == 2 {
+        if p != 0 && children_of(&joints, p).count() == 2 {
             let mut copy = joints[p].clone();
             copy.pos[0] = off;
             joints[p].pos[0] = -off;
@@ -155,7 +154,7 @@ pub(crate) fn lift(
     let mut queue = std::collections::VecDeque::from([0usize]);
     while let Some(j) = queue.pop_front() {
         order.push(j);
-        queue.extend((1..joints.len()).filter(|&c| joints[c].parent == j));
+        queue.extend(children_of(&joints, j));
     }
     let mut index = vec![0usize; joints.len()];
     for (new, &old) in order.iter().enumerate() {
@@ -174,12 +173,18 @@ pub(crate) fn lift(
     Ok((skeleton, order.iter().map(|&j| joints[j].src).collect()))
 }
 
+/// The children of joint `j` (the root, its own parent, is nobody's child).
+fn children_of(joints: &[J], j: usize) -> impl Iterator<Item = usize> + '_ {
+    (1..joints.len()).filter(move |&c| joints[c].parent == j)
+}
+
+/// Joint `i` and all its descendants, breadth-first.
 fn subtree(joints: &[J], i: usize) -> Vec<usize> {
     let mut out = vec![i];
     let mut k = 0;
     while k < out.len() {
         let j = out[k];
-        out.extend((1..joints.len()).filter(|&c| joints[c].parent == j && c != j));
+        out.extend(children_of(joints, j));
         k += 1;
     }
     out
@@ -189,11 +194,11 @@ fn subtree(joints: &[J], i: usize) -> Vec<usize> {
 fn chain_end(joints: &[J], c: usize) -> usize {
     let mut end = c;
     loop {
-        let kids: Vec<usize> = (1..joints.len()).filter(|&k| joints[k].parent == end && k != end).collect();
-        if kids.len() != 1 {
-            return end;
+        let mut kids = children_of(joints, end);
+        match (kids.next(), kids.next()) {
+            (Some(only), None) => end = only,
+            _ => return end,
         }
-        end = kids[0];
     }
 }
 
