@@ -118,7 +118,7 @@ pub fn hard_render(screen_verts: &Tensor, frags: &Fragments) -> Result<Vec<HardF
     let (h, w, k) = (s.height, s.width, s.faces_per_pixel);
     let mut frames = Vec::with_capacity(frags.batch);
     let all = frags.all_setups(&verts);
-    for (b, setups) in all.1.iter().enumerate() {
+    for (b, setups) in all.setups.iter().enumerate() {
         let mut frame = HardFrame {
             width: w,
             height: h,

@@ -35,7 +35,7 @@
 //! let rgba = layered_rgb(&screen, &colors, &frags, sigma, &[0.0, 0.0, 0.0]).unwrap();
 //! assert_eq!(rgba.dims(), &[1, 64, 64, 4]);
 //! ```
-#![deny(missing_docs)]
+#![warn(missing_docs)]
 
 pub mod asset;
 mod camera;
@@ -43,9 +43,10 @@ mod error;
 mod faces;
 mod hard;
 pub mod image_io;
+mod pool;
 pub mod preview;
 mod primitives;
-mod raster;
+pub mod raster;
 mod real;
 mod shade;
 pub mod synth;

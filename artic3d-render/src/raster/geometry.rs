@@ -193,6 +193,33 @@ pub(crate) fn sample<T: Real>(f: &FaceSetup<T>, px: T, py: T) -> Sample<T> {
     sample_with_bary(f, b, px, py)
 }
 
+/// [`sample`] when the rasterizer already found the fragment's signed squared distance `dist`
+/// and its edge code (`kernel::decode_edge`): one segment instead of the nearest-edge search.
+#[inline]
+pub(crate) fn sample_on_edge<T: Real>(f: &FaceSetup<T>, px: T, py: T, dist: T, code: u8) -> Sample<T> {
+    let b = barycentric(f, px, py);
+    let (bc, inv_s) = clip_barycentric(b);
+    let (edge, inside) = crate::raster::kernel::decode_edge(code);
+    let (_, t, q) = segment(f, edge, px, py);
+    let d2 = if inside { -dist } else { dist };
+    Sample { b, bc, inv_s, inside, d2, edge, t, q }
+}
+
+/// Clipped barycentrics `max(b, 0)` renormalised, and the normaliser `1 / Σ max(bᵢ, 0)`.
+#[inline]
+fn clip_barycentric<T: Real>(b: [T; 3]) -> ([T; 3], T) {
+    let w = [b[0].max_r(T::ZERO), b[1].max_r(T::ZERO), b[2].max_r(T::ZERO)];
+    let s = (w[0] + w[1] + w[2]).max_r(T::of(1e-5));
+    let inv_s = T::ONE / s;
+    ([w[0] * inv_s, w[1] * inv_s, w[2] * inv_s], inv_s)
+}
+
+/// Clipped barycentrics `max(b, 0)` renormalised (as [`Sample::bc`]).
+#[inline]
+pub(crate) fn clipped_barycentric<T: Real>(b: [T; 3]) -> [T; 3] {
+    clip_barycentric(b).0
+}
+
 /// Evaluation of a face at a pixel centre whose barycentrics `b` are known.
 ///
 /// The nearest boundary point is found from the sign pattern of `b`, exactly: inside, it is
@@ -201,10 +228,7 @@ pub(crate) fn sample<T: Real>(f: &FaceSetup<T>, px: T, py: T) -> Sample<T> {
 #[inline]
 pub(crate) fn sample_with_bary<T: Real>(f: &FaceSetup<T>, b: [T; 3], px: T, py: T) -> Sample<T> {
     let inside = is_inside(f, b);
-    let w = [b[0].max_r(T::ZERO), b[1].max_r(T::ZERO), b[2].max_r(T::ZERO)];
-    let s = (w[0] + w[1] + w[2]).max_r(T::of(1e-5));
-    let inv_s = T::ONE / s;
-    let bc = [w[0] * inv_s, w[1] * inv_s, w[2] * inv_s];
+    let (bc, inv_s) = clip_barycentric(b);
     let (edge, (d2, t, q)) = nearest_edge(f, b, inside, px, py);
     Sample { b, bc, inv_s, inside, d2, edge, t, q }
 }
@@ -285,7 +309,7 @@ pub(crate) fn inside_and_d2<T: Real>(f: &FaceSetup<T>, px: T, py: T) -> (bool, T
 
 /// Squared distance from `(px, py)` to edge `e`, the clamped parameter and the nearest point.
 #[inline]
-fn segment<T: Real>(f: &FaceSetup<T>, e: usize, px: T, py: T) -> (T, T, [T; 2]) {
+pub(crate) fn segment<T: Real>(f: &FaceSetup<T>, e: usize, px: T, py: T) -> (T, T, [T; 2]) {
     let a = f.v[e];
     let bb = f.v[(e + 1) % 3];
     let ab = sub(bb, a);

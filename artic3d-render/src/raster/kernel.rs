@@ -4,7 +4,9 @@
 
 use rayon::prelude::*;
 
+use super::Cached;
 use super::geometry::{FaceSetup, barycentric, floor_index, is_inside, setup_face};
+use crate::pool::Recycled;
 use crate::real::{FragmentKey, Real};
 
 /// Marks an unused fragment slot.
@@ -24,22 +26,24 @@ pub(crate) struct PixelParams {
 }
 
 /// Sets up every face of one mesh (`verts` is `[V, 3]` flattened).
-pub(crate) fn setup_faces<T: Real>(
+pub(crate) fn setup_faces<T: Cached>(
     verts: &[T],
     faces: &[[u32; 3]],
     blur_px: T,
     width: usize,
     height: usize,
-) -> Vec<Option<FaceSetup<T>>> {
+) -> Recycled<Option<FaceSetup<T>>> {
     let corner = |i: u32| {
         let i = i as usize * 3;
         [verts[i], verts[i + 1], verts[i + 2]]
     };
+    let mut out = T::setup_pool().take_empty(faces.len());
     faces
         .par_iter()
         .with_min_len(2048)
         .map(|f| setup_face([corner(f[0]), corner(f[1]), corner(f[2])], blur_px, width, height))
-        .collect()
+        .collect_into_vec(&mut out);
+    out
 }
 
 /// Face ids per band, in increasing face order (CSR: `offsets[band]..offsets[band + 1]`).
@@ -72,12 +76,38 @@ pub(crate) fn bin_faces<T: Real>(setups: &[Option<FaceSetup<T>>], height: usize)
     Bins { offsets: counts, faces }
 }
 
-/// Rasterizes one mesh into `out` (`[H, W, K]` face ids, which must arrive filled with
-/// `EMPTY`).
-pub(crate) fn rasterize_mesh<T: Real>(setups: &[Option<FaceSetup<T>>], p: PixelParams, out: &mut [u32]) {
+/// Per-fragment outputs of one mesh besides the ids, in the ids' `[H, W, K]` layout.
+pub(crate) struct HitsOut<'a, T> {
+    /// Signed squared distance to the face's boundary in pixels², negative inside.
+    pub dists: &'a mut [T],
+    /// Edge code ([`decode_edge`]) of the boundary point nearest to the pixel centre.
+    pub edges: &'a mut [u8],
+}
+
+/// The nearest edge `e` (from corner e to corner e + 1) and the inside flag of a fragment,
+/// from its edge code `e + 4·inside`.
+#[inline]
+pub(crate) fn decode_edge(code: u8) -> (usize, bool) {
+    ((code & 3) as usize, code & 4 != 0)
+}
+
+/// Rasterizes one mesh into `out` (`[H, W, K]` face ids; every entry is written, unused
+/// slots with `EMPTY`) and `hits` (each fragment's signed distance and nearest edge; 0 in
+/// unused slots).
+pub(crate) fn rasterize_mesh<T: Real>(
+    setups: &[Option<FaceSetup<T>>],
+    p: PixelParams,
+    out: &mut [u32],
+    hits: HitsOut<'_, T>,
+) {
     let bins = bin_faces(setups, p.height);
     let band_len = BAND_ROWS * p.width * p.k;
-    out.par_chunks_mut(band_len).enumerate().for_each_init(Scratch::default, |scratch, (band, ids)| {
+    let bands = out
+        .par_chunks_mut(band_len)
+        .zip(hits.dists.par_chunks_mut(band_len))
+        .zip(hits.edges.par_chunks_mut(band_len))
+        .enumerate();
+    bands.for_each_init(Scratch::default, |scratch, (band, ((ids, dists), edges))| {
         // Nearest faces first: their fragments fill the K-lists early, and farther faces are
         // then rejected per row before any per-pixel work.
         let mut order = std::mem::take(&mut scratch.order);
@@ -88,7 +118,7 @@ pub(crate) fn rasterize_mesh<T: Real>(setups: &[Option<FaceSetup<T>>], p: PixelP
                 .filter_map(|&id| setups[id as usize].as_ref().map(|f| ((f.zmin + T::ZERO).order_key(), id))),
         );
         order.sort_unstable();
-        rasterize_band(setups, &order, band * BAND_ROWS, p, ids, scratch);
+        rasterize_band(setups, &order, band * BAND_ROWS, p, ids, HitsOut { dists, edges }, scratch);
         scratch.order = order;
     });
 }
@@ -101,6 +131,7 @@ fn rasterize_band<T: Real>(
     y_start: usize,
     p: PixelParams,
     ids: &mut [u32],
+    hits: HitsOut<'_, T>,
     scratch: &mut Scratch<T>,
 ) {
     let k = p.k;
@@ -109,6 +140,7 @@ fn rasterize_band<T: Real>(
     // farthest entry) a nearer candidate replaces; sorted once at the end of the band. Stale
     // list entries are never read (`counts`).
     scratch.lists.resize(ids.len(), T::Packed::NONE);
+    scratch.list_d.resize(ids.len(), Hit { d: T::ZERO, code: 0 });
     scratch.counts.clear();
     scratch.counts.resize(rows * p.width, 0);
     scratch.limits.clear();
@@ -116,7 +148,9 @@ fn rasterize_band<T: Real>(
     // candidate.
     scratch.limits.resize(rows * p.width, T::Packed::NONE);
     scratch.row_z.resize(p.width + LANES, T::ZERO);
-    let Scratch { lists, counts, limits, row_z, .. } = scratch;
+    scratch.row_d.resize(p.width + LANES, T::ZERO);
+    scratch.row_e.resize(p.width + LANES, T::ZERO);
+    let Scratch { lists, list_d, counts, limits, row_z, row_d, row_e, .. } = scratch;
     let blur = T::of(p.blur_px);
     let y_end = y_start + rows - 1;
     for &(zmin_key, id) in list {
@@ -133,8 +167,10 @@ fn rasterize_band<T: Real>(
             if limits[row + xa..=row + xb].iter().all(|l| *l < nearest) {
                 continue;
             }
-            row_depths(f, T::of(xa as f64 + 0.5), py, blur, p.perspective, &mut row_z[..n.div_ceil(LANES) * LANES]);
-            for (j, &z) in row_z[..n].iter().enumerate() {
+            let lanes = n.div_ceil(LANES) * LANES;
+            let row_out = RowOut { z: &mut row_z[..lanes], d: &mut row_d[..lanes], code: &mut row_e[..lanes] };
+            row_depths(f, T::of(xa as f64 + 0.5), py, blur, p.perspective, row_out);
+            for (j, ((&z, &d), &code)) in row_z[..n].iter().zip(&row_d[..n]).zip(&row_e[..n]).enumerate() {
                 let pix = row + xa + j;
                 // `+ 0` turns a −0.0 into +0.0, whose key orders correctly; +∞ marks
                 // non-candidates and orders after every finite depth.
@@ -146,33 +182,47 @@ fn rasterize_band<T: Real>(
                 // Non-candidates carry the none-key; a full list whose farthest entry orders
                 // before the candidate (depth, then face id) cannot take it.
                 if key < limits[pix] {
-                    push(&mut lists[pix * k..(pix + 1) * k], &mut counts[pix], &mut limits[pix], key);
+                    let slots = pix * k..(pix + 1) * k;
+                    let hit = Hit { d, code: code.f64() as u8 };
+                    push(&mut lists[slots.clone()], &mut list_d[slots], &mut counts[pix], &mut limits[pix], key, hit);
                 }
             }
         }
     }
+    let mut sorted = Vec::with_capacity(k);
     for (pix, &n) in counts.iter().enumerate() {
-        if n == 0 {
-            continue; // `ids` arrives filled with EMPTY.
-        }
-        let list = &mut lists[pix * k..pix * k + n as usize];
-        list.sort_unstable();
         let out = &mut ids[pix * k..(pix + 1) * k];
-        for (o, e) in out.iter_mut().zip(list.iter()) {
-            *o = e.id();
+        let out_d = &mut hits.dists[pix * k..(pix + 1) * k];
+        let out_e = &mut hits.edges[pix * k..(pix + 1) * k];
+        let n = n as usize;
+        if n > 0 {
+            sorted.clear();
+            sorted
+                .extend(lists[pix * k..pix * k + n].iter().copied().zip(list_d[pix * k..pix * k + n].iter().copied()));
+            // Keys are unique (they hold the face id), so the order is total.
+            sorted.sort_unstable_by_key(|e| e.0);
+            for (j, e) in sorted.iter().enumerate() {
+                out[j] = e.0.id();
+                out_d[j] = e.1.d;
+                out_e[j] = e.1.code;
+            }
         }
+        out[n..].fill(EMPTY);
+        out_d[n..].fill(T::ZERO);
+        out_e[n..].fill(0);
     }
 }
 
 /// Depths of face `f` at consecutive pixel centres `(x0 + j, py)`, or +∞ where the face is
-/// not a candidate (outside and at squared distance ≥ `blur`, or behind the camera).
+/// not a candidate (outside and at squared distance ≥ `blur`, or behind the camera), and the
+/// signed squared distances to the face's boundary (negative inside) in `out_d`.
 /// `out.len()` must be a multiple of [`LANES`]; values past the span are computed and ignored.
 ///
 /// Branch-free and in fixed-width chunks on purpose: inside/outside and the nearest edge vary
 /// from pixel to pixel (mispredicted branches cost more than evaluating all three edge
 /// distances), and the fixed chunks let the compiler use SIMD lanes.
 #[inline]
-fn row_depths<T: Real>(f: &FaceSetup<T>, x0: T, py: T, blur: T, perspective: bool, out: &mut [T]) {
+fn row_depths<T: Real>(f: &FaceSetup<T>, x0: T, py: T, blur: T, perspective: bool, out: RowOut<'_, T>) {
     let b0 = barycentric(f, x0, py);
     let inf = T::of(f64::INFINITY);
     let inv_z = [T::ONE / f.z[0], T::ONE / f.z[1], T::ONE / f.z[2]];
@@ -191,18 +241,28 @@ fn row_depths<T: Real>(f: &FaceSetup<T>, x0: T, py: T, blur: T, perspective: boo
         tc[e] = (ay[e] * ab[e][1] - a[0] * ab[e][0]) * f.inv_len2[e];
     }
     let mut j0 = 0usize;
-    for chunk in out.chunks_exact_mut(LANES) {
-        for (l, o) in chunk.iter_mut().enumerate() {
+    let chunks = out.z.chunks_exact_mut(LANES).zip(out.d.chunks_exact_mut(LANES)).zip(out.code.chunks_exact_mut(LANES));
+    for ((chunk, chunk_d), chunk_e) in chunks {
+        // Fixed-size lanes (computed into arrays, then copied out) keep the loop vectorised.
+        let mut zs = [T::ZERO; LANES];
+        let mut ds = [T::ZERO; LANES];
+        let mut es = [T::ZERO; LANES];
+        for l in 0..LANES {
             let dx = T::of((j0 + l) as f64);
             let px = x0 + dx;
             let b = [b0[0] + f.gx[0] * dx, b0[1] + f.gx[1] * dx, b0[2] + f.gx[2] * dx];
             let inside = is_inside(f, b);
             let mut d2 = inf;
+            let mut edge = T::ZERO;
             for e in 0..3 {
                 let t = (px * tm[e] + tc[e]).max_r(T::ZERO).min_r(T::ONE);
                 let qx = px - f.v[e][0] - t * ab[e][0];
                 let qy = ay[e] - t * ab[e][1];
-                d2 = d2.min_r(qx * qx + qy * qy);
+                let de = qx * qx + qy * qy;
+                // Selects, not branches (ties keep the lower edge).
+                let nearer = de < d2;
+                edge = if nearer { T::of(e as f64) } else { edge };
+                d2 = if nearer { de } else { d2 };
             }
             let w = [b[0].max_r(T::ZERO), b[1].max_r(T::ZERO), b[2].max_r(T::ZERO)];
             let s = (w[0] + w[1] + w[2]).max_r(T::of(1e-5));
@@ -212,19 +272,27 @@ fn row_depths<T: Real>(f: &FaceSetup<T>, x0: T, py: T, blur: T, perspective: boo
                 (w[0] * f.z[0] + w[1] * f.z[1] + w[2] * f.z[2]) / s
             };
             let candidate = (inside | (d2 < blur)) & (z >= T::ZERO);
-            *o = if candidate { z } else { inf };
+            zs[l] = if candidate { z } else { inf };
+            ds[l] = if inside { -d2 } else { d2 };
+            // The edge code (`decode_edge`) as a float lane: edge + 4 inside.
+            es[l] = if inside { edge + T::of(4.0) } else { edge };
         }
+        chunk.copy_from_slice(&zs);
+        chunk_d.copy_from_slice(&ds);
+        chunk_e.copy_from_slice(&es);
         j0 += LANES;
     }
 }
 
 /// Pixels evaluated together by [`row_depths`].
-const LANES: usize = 8;
+const LANES: usize = 4;
 
 /// Per-thread buffers reused across bands.
 pub(crate) struct Scratch<T: Real> {
     /// Per pixel: packed (depth key, face id) entries; a max-heap once full.
     lists: Vec<T::Packed>,
+    /// The distance and nearest edge of each list entry (moved along with it).
+    list_d: Vec<Hit<T>>,
     counts: Vec<u8>,
     /// The farthest entry of a full list (the none-key while not full).
     limits: Vec<T::Packed>,
@@ -232,11 +300,38 @@ pub(crate) struct Scratch<T: Real> {
     order: Vec<(u64, u32)>,
     /// Candidate depths along one row of one face (+∞ for non-candidates).
     row_z: Vec<T>,
+    /// Signed squared distances along the same row.
+    row_d: Vec<T>,
+    /// Edge codes along the same row (as floats, for the SIMD lanes).
+    row_e: Vec<T>,
+}
+
+/// What a fragment carries besides its key: signed squared distance and edge code.
+#[derive(Clone, Copy, Debug)]
+struct Hit<T> {
+    d: T,
+    code: u8,
+}
+
+/// The per-lane outputs of [`row_depths`].
+struct RowOut<'a, T> {
+    z: &'a mut [T],
+    d: &'a mut [T],
+    code: &'a mut [T],
 }
 
 impl<T: Real> Default for Scratch<T> {
     fn default() -> Self {
-        Self { lists: Vec::new(), counts: Vec::new(), limits: Vec::new(), order: Vec::new(), row_z: Vec::new() }
+        Self {
+            lists: Vec::new(),
+            list_d: Vec::new(),
+            counts: Vec::new(),
+            limits: Vec::new(),
+            order: Vec::new(),
+            row_z: Vec::new(),
+            row_d: Vec::new(),
+            row_e: Vec::new(),
+        }
     }
 }
 
@@ -277,27 +372,30 @@ fn row_span<T: Real>(f: &FaceSetup<T>, py: T, width: usize) -> Option<(usize, us
 /// and a nearer candidate replaces it in O(log K). `limit` mirrors the root once full. The
 /// caller has checked `key < limit`.
 #[inline]
-fn push<P: FragmentKey>(list: &mut [P], count: &mut u8, limit: &mut P, key: P) {
+fn push<P: FragmentKey, T: Copy>(list: &mut [P], list_d: &mut [T], count: &mut u8, limit: &mut P, key: P, d: T) {
     let n = *count as usize;
     let k = list.len();
     if n < k {
         list[n] = key;
+        list_d[n] = d;
         *count += 1;
         if n + 1 == k {
             for i in (0..k / 2).rev() {
-                sift_down(list, i);
+                sift_down(list, list_d, i);
             }
             *limit = list[0];
         }
         return;
     }
     list[0] = key;
-    sift_down(list, 0);
+    list_d[0] = d;
+    sift_down(list, list_d, 0);
     *limit = list[0];
 }
 
+/// Restores the max-heap order below `i`, moving each entry's distance along with it.
 #[inline]
-fn sift_down<P: FragmentKey>(heap: &mut [P], mut i: usize) {
+fn sift_down<P: FragmentKey, T: Copy>(heap: &mut [P], heap_d: &mut [T], mut i: usize) {
     let n = heap.len();
     loop {
         let l = 2 * i + 1;
@@ -310,6 +408,7 @@ fn sift_down<P: FragmentKey>(heap: &mut [P], mut i: usize) {
             return;
         }
         heap.swap(i, c);
+        heap_d.swap(i, c);
         i = c;
     }
 }

@@ -3,7 +3,7 @@
 
 pub(crate) mod geometry;
 pub(crate) mod input;
-pub(crate) mod kernel;
+pub mod kernel;
 mod settings;
 
 use std::sync::Arc;
@@ -15,10 +15,11 @@ pub use settings::RasterSettings;
 
 use crate::error::Result;
 use crate::faces::Faces;
+use crate::pool::{Pool, Recycled};
 use crate::real::Real;
 use geometry::{FaceSetup, depth, sample};
 use input::{check_finite, check_vertex_shape, float_dtype, to_vec};
-use kernel::{EMPTY, PixelParams, rasterize_mesh, setup_faces};
+use kernel::{EMPTY, HitsOut, PixelParams, rasterize_mesh, setup_faces};
 
 /// The result of rasterization: the face ids of the K nearest fragments of every pixel.
 ///
@@ -29,7 +30,7 @@ use kernel::{EMPTY, PixelParams, rasterize_mesh, setup_faces};
 /// face), which the shaders reuse when given the same vertices.
 #[derive(Clone, Debug)]
 pub struct Fragments {
-    pub(crate) ids: Arc<Vec<u32>>,
+    pub(crate) ids: Arc<Recycled<u32>>,
     pub(crate) faces: Faces,
     pub(crate) settings: RasterSettings,
     pub(crate) batch: usize,
@@ -39,32 +40,59 @@ pub struct Fragments {
 }
 
 /// Per-mesh face setups.
-pub(crate) type Setups<T> = Vec<Vec<Option<FaceSetup<T>>>>;
+pub(crate) type Setups<T> = Vec<Recycled<Option<FaceSetup<T>>>>;
+
+/// What the rasterizer computed on the way, for the shaders: the screen vertices it saw,
+/// every mesh's face setups, and each fragment's signed squared distance in pixels²
+/// (negative inside; `[B, H, W, K]` like the ids).
+#[derive(Debug)]
+pub(crate) struct Cache<T: Clone + 'static> {
+    pub verts: Vec<T>,
+    pub setups: Setups<T>,
+    pub dists: Option<Recycled<T>>,
+    /// Each fragment's nearest edge and inside flag (`kernel::decode_edge`), with `dists`.
+    pub edges: Option<Recycled<u8>>,
+}
 
 /// The vertices a [`Fragments`] was rasterized from and their face setups.
 #[derive(Clone, Debug)]
 pub(crate) enum SetupCache {
-    F32(Arc<(Vec<f32>, Setups<f32>)>),
-    F64(Arc<(Vec<f64>, Setups<f64>)>),
+    F32(Arc<Cache<f32>>),
+    F64(Arc<Cache<f64>>),
+    /// Nothing cached (tests: the shaders' recomputing path).
+    #[cfg(test)]
+    Empty,
 }
 
 /// Scalar types whose face setups a [`Fragments`] can cache.
 pub(crate) trait Cached: Real {
-    fn wrap(verts: Vec<Self>, setups: Setups<Self>) -> SetupCache;
-    fn get(cache: &SetupCache) -> Option<&Arc<(Vec<Self>, Setups<Self>)>>;
+    fn wrap(cache: Cache<Self>) -> SetupCache;
+    fn get(cache: &SetupCache) -> Option<&Arc<Cache<Self>>>;
+    /// Released face-setup buffers.
+    fn setup_pool() -> &'static Pool<Option<FaceSetup<Self>>>;
+    /// Released scalar buffers (gradient accumulators).
+    fn value_pool() -> &'static Pool<Self>;
 }
 
 macro_rules! impl_cached {
     ($t:ty, $variant:ident) => {
         impl Cached for $t {
-            fn wrap(verts: Vec<Self>, setups: Setups<Self>) -> SetupCache {
-                SetupCache::$variant(Arc::new((verts, setups)))
+            fn wrap(cache: Cache<Self>) -> SetupCache {
+                SetupCache::$variant(Arc::new(cache))
             }
-            fn get(cache: &SetupCache) -> Option<&Arc<(Vec<Self>, Setups<Self>)>> {
+            fn get(cache: &SetupCache) -> Option<&Arc<Cache<Self>>> {
                 match cache {
                     SetupCache::$variant(c) => Some(c),
                     _ => None,
                 }
+            }
+            fn setup_pool() -> &'static Pool<Option<FaceSetup<Self>>> {
+                static POOL: Pool<Option<FaceSetup<$t>>> = Pool::new();
+                &POOL
+            }
+            fn value_pool() -> &'static Pool<Self> {
+                static POOL: Pool<$t> = Pool::new();
+                &POOL
             }
         }
     };
@@ -147,7 +175,7 @@ impl Fragments {
         let mut dists = vec![T::of(-1.0); n];
         let mut bary = vec![T::of(-1.0); n * 3];
         let all = self.all_setups(&verts);
-        for (b, setups) in all.1.iter().enumerate() {
+        for (b, setups) in all.setups.iter().enumerate() {
             for pix in 0..h * w {
                 let (row, col) = (pix / w, pix % w);
                 let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
@@ -174,15 +202,25 @@ impl Fragments {
 
     /// Face setups of every mesh for a flattened `[B, V, 3]` buffer: the cached ones when
     /// `verts` are the rasterized vertices, else computed afresh.
-    pub(crate) fn all_setups<T: Cached>(&self, verts: &[T]) -> Arc<(Vec<T>, Setups<T>)> {
-        if let Some(c) = T::get(&self.cache).filter(|c| c.0.as_slice() == verts) {
+    ///
+    /// A cache hit also carries the rasterizer's fragment distances; a miss (the shader got
+    /// other vertices than the rasterizer) has none, and shaders recompute them.
+    pub(crate) fn all_setups<T: Cached>(&self, verts: &[T]) -> Arc<Cache<T>> {
+        if let Some(c) = T::get(&self.cache).filter(|c| c.verts.as_slice() == verts) {
             return Arc::clone(c);
         }
-        Arc::new((Vec::new(), (0..self.batch).map(|b| self.setups(verts, b)).collect()))
+        let setups = (0..self.batch).map(|b| self.setups(verts, b)).collect();
+        Arc::new(Cache { verts: Vec::new(), setups, dists: None, edges: None })
+    }
+
+    /// The same fragments without the rasterizer's cache, so shaders recompute everything.
+    #[cfg(test)]
+    pub(crate) fn without_cache(&self) -> Fragments {
+        Fragments { cache: SetupCache::Empty, ..self.clone() }
     }
 
     /// Face setups of mesh `b` from a flattened `[B, V, 3]` buffer.
-    pub(crate) fn setups<T: Real>(&self, verts: &[T], b: usize) -> Vec<Option<FaceSetup<T>>> {
+    pub(crate) fn setups<T: Cached>(&self, verts: &[T], b: usize) -> Recycled<Option<FaceSetup<T>>> {
         let s = &self.settings;
         let stride = self.faces.num_vertices() * 3;
         setup_faces(
@@ -246,13 +284,23 @@ fn rasterize_t<T: Cached>(
         perspective: s.perspective_correct,
     };
     let per_image = s.width * s.height * s.faces_per_pixel;
-    let mut ids = vec![EMPTY; batch * per_image];
+    // Every entry is overwritten by the kernel (stale pooled contents never survive).
+    static IDS: Pool<u32> = Pool::new();
+    let mut ids = IDS.take(batch * per_image, EMPTY);
     let stride = faces.num_vertices() * 3;
     let setups: Setups<T> = (0..batch)
         .map(|b| {
             setup_faces(&verts[b * stride..(b + 1) * stride], faces.indices(), T::of(params.blur_px), s.width, s.height)
         })
         .collect();
-    ids.par_chunks_mut(per_image).zip(&setups).for_each(|(out, setups)| rasterize_mesh(setups, params, out));
-    Ok(Fragments { ids: Arc::new(ids), faces: faces.clone(), settings: s, batch, cache: T::wrap(verts, setups) })
+    let mut dists = T::value_pool().take(batch * per_image, T::ZERO);
+    static EDGES: Pool<u8> = Pool::new();
+    let mut edges = EDGES.take(batch * per_image, 0);
+    ids.par_chunks_mut(per_image)
+        .zip(dists.par_chunks_mut(per_image))
+        .zip(edges.par_chunks_mut(per_image))
+        .zip(&setups)
+        .for_each(|(((out, dists), edges), setups)| rasterize_mesh(setups, params, out, HitsOut { dists, edges }));
+    let cache = T::wrap(Cache { verts, setups, dists: Some(dists), edges: Some(edges) });
+    Ok(Fragments { ids: Arc::new(ids), faces: faces.clone(), settings: s, batch, cache })
 }

@@ -7,6 +7,8 @@ use std::ops::Range;
 use candle_core::{CpuStorage, Layout, Tensor};
 use rayon::prelude::*;
 
+use crate::pool::Recycled;
+use crate::raster::Cached;
 use crate::raster::kernel::BAND_ROWS;
 use crate::real::Real;
 
@@ -34,32 +36,42 @@ fn chunks_per_image(batch: usize) -> usize {
 /// the per-chunk buffers `acc` (each zeroed, `len` values). Chunk c of an image takes bands
 /// c, c + C, c + 2C, … (interleaved, so every chunk gets a share of the busy middle rows), and
 /// the chunks are added in order: deterministic for any thread count.
-pub(crate) fn accumulate<T: Real, F>(batch: usize, height: usize, len: usize, f: F) -> Vec<T>
+pub(crate) fn accumulate<T: Cached, F>(batch: usize, height: usize, len: usize, f: F) -> Vec<T>
 where
     F: Fn(usize, Range<usize>, &mut [T]) + Sync,
 {
     let chunks = chunks_per_image(batch);
     let bands = height.div_ceil(BAND_ROWS);
     let tasks: Vec<(usize, usize)> = (0..batch).flat_map(|b| (0..chunks).map(move |c| (b, c))).collect();
-    let partial: Vec<Vec<T>> = tasks
+    let partial: Vec<Recycled<T>> = tasks
         .into_par_iter()
         .map(|(b, c)| {
-            let mut acc = vec![T::ZERO; len];
+            // Pooled (already mapped) and zeroed here, in parallel.
+            let mut acc = T::value_pool().take(len, T::ZERO);
+            acc.fill(T::ZERO);
             for band in (c..bands).step_by(chunks) {
                 f(b, band * BAND_ROWS..((band + 1) * BAND_ROWS).min(height), &mut acc);
             }
             acc
         })
         .collect();
+    // Sum the chunks of each image in chunk order, in parallel over value ranges.
     let mut out = vec![T::ZERO; batch * len];
-    for (i, p) in partial.iter().enumerate() {
-        let dst = &mut out[(i / chunks) * len..(i / chunks + 1) * len];
-        for (d, s) in dst.iter_mut().zip(p) {
-            *d += *s;
-        }
-    }
+    out.par_chunks_mut(len.max(1)).enumerate().for_each(|(b, image)| {
+        image.par_chunks_mut(REDUCE_SPAN).enumerate().for_each(|(s, dst)| {
+            let span = s * REDUCE_SPAN..s * REDUCE_SPAN + dst.len();
+            for p in &partial[b * chunks..(b + 1) * chunks] {
+                for (d, v) in dst.iter_mut().zip(&p[span.clone()]) {
+                    *d += *v;
+                }
+            }
+        });
+    });
     out
 }
+
+/// Values per parallel task when summing gradient buffers.
+const REDUCE_SPAN: usize = 1 << 14;
 
 /// The contiguous data of a storage as a slice of `T`.
 pub(crate) fn storage_slice<'a, T: Real>(s: &'a CpuStorage, l: &Layout) -> candle_core::Result<&'a [T]> {

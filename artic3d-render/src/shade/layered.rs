@@ -7,7 +7,9 @@ use candle_core::{CpuStorage, CustomOp2, DType, Layout, Shape, Tensor};
 use super::driver::{accumulate, for_each_band, storage_slice, with_values};
 use super::silhouette::check_sigma;
 use crate::error::{RenderError, Result};
-use crate::raster::geometry::{FaceSetup, Sample, add_bary_grad, add_d2_grad, sample};
+use crate::raster::geometry::{
+    FaceSetup, Sample, add_bary_grad, add_d2_grad, barycentric, clipped_barycentric, sample, sample_on_edge,
+};
 use crate::raster::input::{check_finite, check_vertex_shape, float_dtype, to_vec};
 use crate::raster::kernel::EMPTY;
 use crate::raster::{Cached, Fragments};
@@ -120,6 +122,7 @@ impl LayeredOp {
         &self,
         setups: &[Option<FaceSetup<T>>],
         ids: &[u32],
+        hits: Option<(&[T], &[u8])>,
         colors: &[T],
         px: T,
         py: T,
@@ -132,12 +135,16 @@ impl LayeredOp {
         out.clear();
         cols.clear();
         let mut trans = T::ONE;
-        for &id in ids {
+        for (kk, &id) in ids.iter().enumerate() {
             if id == EMPTY {
                 break;
             }
             let Some(f) = setups[id as usize].as_ref() else { continue };
-            let smp = sample(f, px, py);
+            let smp = match hits {
+                // The rasterizer's distance and nearest edge: no nearest-edge search.
+                Some((dists, edges)) => sample_on_edge(f, px, py, dists[kk], edges[kk]),
+                None => sample(f, px, py),
+            };
             let alpha = occupancy(&smp, inv_sigma);
             let tri = &faces[id as usize];
             cols.extend((0..c).map(|ch| interpolate(tri, &smp.bc, colors, c, ch)));
@@ -156,7 +163,8 @@ impl LayeredOp {
         let (h, w, k, c) = (s.height, s.width, s.faces_per_pixel, self.channels);
         let nv = fr.faces.num_vertices();
         let all = fr.all_setups(verts);
-        let setups = &all.1;
+        let setups = &all.setups;
+        let dists = all.dists.as_deref();
         let mut out = vec![T::ZERO; fr.batch * h * w * (c + 1)];
         let faces = fr.faces.indices();
         let inv_sigma = T::of(1.0 / self.sigma_px);
@@ -170,17 +178,28 @@ impl LayeredOp {
                 // Composite front to back on the fly (the backward pass re-collects the
                 // layers it needs).
                 let mut trans = T::ONE;
-                for &id in &fr.ids[base..base + k] {
+                for (kk, &id) in fr.ids[base..base + k].iter().enumerate() {
                     if id == EMPTY {
                         break;
                     }
                     let Some(f) = setups[id as usize].as_ref() else { continue };
-                    let smp = sample(f, px, py);
-                    let alpha = occupancy(&smp, inv_sigma);
+                    // With the rasterizer's signed distance only the barycentrics are left to
+                    // compute (no nearest-edge search).
+                    let (bc, alpha) = match dists {
+                        Some(d) => {
+                            let bc = clipped_barycentric(barycentric(f, px, py));
+                            let d = d[base + kk];
+                            (bc, if d < T::ZERO { T::ONE } else { (-d * inv_sigma).exp() })
+                        }
+                        None => {
+                            let smp = sample(f, px, py);
+                            (smp.bc, occupancy(&smp, inv_sigma))
+                        }
+                    };
                     let wgt = trans * alpha;
                     let tri = &faces[id as usize];
                     for ch in 0..c {
-                        o[ch] += wgt * interpolate(tri, &smp.bc, colors, c, ch);
+                        o[ch] += wgt * interpolate(tri, &bc, colors, c, ch);
                     }
                     trans *= T::ONE - alpha;
                     if trans == T::ZERO {
@@ -205,7 +224,8 @@ impl LayeredOp {
         let faces = fr.faces.indices();
         let inv_sigma = T::of(1.0 / self.sigma_px);
         let all = fr.all_setups(verts);
-        let setups = &all.1;
+        let setups = &all.setups;
+        let hits = all.dists.as_deref().zip(all.edges.as_deref());
         accumulate(fr.batch, h, nv * (3 + c), |b, rows, acc| {
             let (acc_pos, acc_col) = acc.split_at_mut(nv * 3);
             let setups = &setups[b];
@@ -223,7 +243,8 @@ impl LayeredOp {
                     }
                     let base = pix * k;
                     let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
-                    self.layers(setups, &fr.ids[base..base + k], colors, px, py, &mut layers, &mut cols);
+                    let pix_hits = hits.map(|(d, e)| (&d[base..base + k], &e[base..base + k]));
+                    self.layers(setups, &fr.ids[base..base + k], pix_hits, colors, px, py, &mut layers, &mut cols);
                     // Back-to-front sweep: `behind` = colour seen behind layer l, `rest` = its
                     // transmittance.
                     for ch in 0..c {

@@ -5,9 +5,9 @@ use candle_core::{CpuStorage, CustomOp1, DType, Layout, Shape, Tensor};
 
 use super::driver::{accumulate, for_each_band, storage_slice, with_values};
 use crate::error::{RenderError, Result};
-use crate::raster::geometry::{add_d2_grad, edge_hit, inside_and_d2};
+use crate::raster::geometry::{add_d2_grad, edge_hit, inside_and_d2, segment};
 use crate::raster::input::{check_vertex_shape, float_dtype};
-use crate::raster::kernel::EMPTY;
+use crate::raster::kernel::{EMPTY, decode_edge};
 use crate::raster::{Cached, Fragments};
 use crate::real::Real;
 
@@ -65,7 +65,8 @@ impl SilhouetteOp {
         let (h, w, k) = (s.height, s.width, s.faces_per_pixel);
         let inv_sigma = T::of(1.0 / self.sigma_px);
         let all = fr.all_setups(verts);
-        let setups = &all.1;
+        let setups = &all.setups;
+        let dists = all.dists.as_deref();
         let mut out = vec![T::ZERO; fr.batch * h * w];
         for_each_band(&mut out, h, w, 1, |b, y0, rows| {
             let setups = &setups[b];
@@ -74,14 +75,20 @@ impl SilhouetteOp {
                 let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
                 let base = ((b * h + row) * w + col) * k;
                 let mut prod = T::ONE;
-                for &id in &fr.ids[base..base + k] {
+                for (kk, &id) in fr.ids[base..base + k].iter().enumerate() {
                     // Once the product is exactly 0 the remaining factors cannot change it.
                     if id == EMPTY || prod == T::ZERO {
                         break;
                     }
-                    let Some(f) = setups[id as usize].as_ref() else { continue };
-                    let (inside, d2) = inside_and_d2(f, px, py);
-                    let dist = if inside { -d2 } else { d2 };
+                    // The rasterizer's signed distance when it saw these vertices.
+                    let dist = match dists {
+                        Some(d) => d[base + kk],
+                        None => {
+                            let Some(f) = setups[id as usize].as_ref() else { continue };
+                            let (inside, d2) = inside_and_d2(f, px, py);
+                            if inside { -d2 } else { d2 }
+                        }
+                    };
                     prod *= one_minus_p(dist * inv_sigma);
                 }
                 *o = T::ONE - prod;
@@ -98,7 +105,8 @@ impl SilhouetteOp {
         let inv_sigma = T::of(1.0 / self.sigma_px);
         let faces = fr.faces.indices();
         let all = fr.all_setups(verts);
-        let setups = &all.1;
+        let setups = &all.setups;
+        let hits = all.dists.as_deref().zip(all.edges.as_deref());
         accumulate(fr.batch, h, nv * 3, |b, rows, acc| {
             let setups = &setups[b];
             let mut layer = Vec::with_capacity(k);
@@ -112,13 +120,24 @@ impl SilhouetteOp {
                     let base = ((b * h + row) * w + col) * k;
                     layer.clear();
                     let mut prod = T::ONE;
-                    for &id in &fr.ids[base..base + k] {
+                    for (kk, &id) in fr.ids[base..base + k].iter().enumerate() {
                         if id == EMPTY {
                             break;
                         }
                         let Some(f) = setups[id as usize].as_ref() else { continue };
-                        let (inside, edge, (d2, t, q)) = edge_hit(f, px, py);
-                        let dist = if inside { -d2 } else { d2 };
+                        // The rasterizer's distance and nearest edge when it saw these
+                        // vertices (one segment left to evaluate), else the full search.
+                        let (inside, edge, dist, t, q) = match hits {
+                            Some((dists, edges)) => {
+                                let (edge, inside) = decode_edge(edges[base + kk]);
+                                let (_, t, q) = segment(f, edge, px, py);
+                                (inside, edge, dists[base + kk], t, q)
+                            }
+                            None => {
+                                let (inside, edge, (d2, t, q)) = edge_hit(f, px, py);
+                                (inside, edge, if inside { -d2 } else { d2 }, t, q)
+                            }
+                        };
                         let keep = one_minus_p(dist * inv_sigma);
                         prod *= keep;
                         // Every fragment's gradient is proportional to the full product: once
