@@ -35,7 +35,7 @@
 //! let rgba = layered_rgb(&screen, &colors, &frags, sigma, &[0.0, 0.0, 0.0]).unwrap();
 //! assert_eq!(rgba.dims(), &[1, 64, 64, 4]);
 //! ```
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 
 pub mod asset;
 mod camera;
@@ -46,7 +46,7 @@ pub mod image_io;
 mod pool;
 pub mod preview;
 mod primitives;
-pub mod raster;
+mod raster;
 mod real;
 mod shade;
 pub mod synth;

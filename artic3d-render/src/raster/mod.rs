@@ -3,7 +3,7 @@
 
 pub(crate) mod geometry;
 pub(crate) mod input;
-pub mod kernel;
+pub(crate) mod kernel;
 mod settings;
 
 use std::sync::Arc;
