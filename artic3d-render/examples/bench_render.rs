@@ -191,6 +191,9 @@ fn main() {
                     });
                     let fwd = median_ms(iters, || run(&s, shader, &settings, sigma, &weights, false));
                     let fwdbwd = median_ms(iters, || run(&s, shader, &settings, sigma, &weights, true));
+                    // The renderer's recycled buffers are freed first, so the peak counts
+                    // them as a single call would.
+                    artic3d_render::release_buffers();
                     let base = CURRENT.load(Ordering::Relaxed);
                     PEAK.store(base, Ordering::Relaxed);
                     run(&s, shader, &settings, sigma, &weights, true);

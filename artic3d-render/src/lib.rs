@@ -56,6 +56,6 @@ pub use error::{RenderError, Result};
 pub use faces::Faces;
 pub use hard::{HardFrame, coverage_mask, hard_render};
 pub use primitives::icosphere;
-pub use raster::{FragmentDetails, Fragments, RasterSettings, rasterize};
+pub use raster::{FragmentDetails, Fragments, RasterSettings, rasterize, release_buffers};
 pub use real::Real;
 pub use shade::{layered_rgb, soft_silhouette};

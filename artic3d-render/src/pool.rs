@@ -61,6 +61,11 @@ impl<T: Clone> Pool<T> {
         best.map(|i| free.swap_remove(i)).unwrap_or_default()
     }
 
+    /// Frees every released buffer.
+    pub(crate) fn clear(&self) {
+        self.free.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clear();
+    }
+
     fn give(&self, v: Vec<T>) {
         if v.capacity() == 0 {
             return;
@@ -107,6 +112,62 @@ impl<T: Clone + std::fmt::Debug + 'static> std::fmt::Debug for Recycled<T> {
     }
 }
 
+/// How many released objects an [`ObjectPool`] keeps.
+const KEPT_OBJECTS: usize = 16;
+
+/// Released per-thread work objects (the rasterizer's K-list scratch), shared by all threads.
+pub(crate) struct ObjectPool<T> {
+    free: Mutex<Vec<T>>,
+}
+
+impl<T> ObjectPool<T> {
+    /// An empty pool (usable in a `static`).
+    pub(crate) const fn new() -> Self {
+        Self { free: Mutex::new(Vec::new()) }
+    }
+
+    /// A released object, or a new one from `make`; it comes back when the guard drops.
+    pub(crate) fn take(&'static self, make: impl FnOnce() -> T) -> Pooled<T> {
+        let reused = self.free.lock().unwrap_or_else(std::sync::PoisonError::into_inner).pop();
+        Pooled { obj: Some(reused.unwrap_or_else(make)), pool: self }
+    }
+
+    /// Frees every released object.
+    pub(crate) fn clear(&self) {
+        self.free.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clear();
+    }
+}
+
+/// An object that goes back to its [`ObjectPool`] when dropped.
+pub(crate) struct Pooled<T: 'static> {
+    obj: Option<T>,
+    pool: &'static ObjectPool<T>,
+}
+
+impl<T> Deref for Pooled<T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        self.obj.as_ref().expect("a pooled object is present until drop")
+    }
+}
+
+impl<T> DerefMut for Pooled<T> {
+    fn deref_mut(&mut self) -> &mut T {
+        self.obj.as_mut().expect("a pooled object is present until drop")
+    }
+}
+
+impl<T> Drop for Pooled<T> {
+    fn drop(&mut self) {
+        if let Some(obj) = self.obj.take() {
+            let mut free = self.pool.free.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+            if free.len() < KEPT_OBJECTS {
+                free.push(obj);
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -134,6 +195,17 @@ mod tests {
         // One that doesn't fit gets a new buffer.
         let d = TEST_POOL.take_empty(5000);
         assert!(d.is_empty() && d.capacity() >= 5000);
+    }
+
+    #[test]
+    fn objects_come_back() {
+        static P: ObjectPool<Vec<u8>> = ObjectPool::new();
+        let mut a = P.take(Vec::new);
+        a.push(3);
+        drop(a);
+        assert_eq!(*P.take(Vec::new), vec![3]);
+        P.clear();
+        assert!(P.take(Vec::new).is_empty());
     }
 
     #[test]

@@ -92,9 +92,9 @@ pub(crate) fn decode_edge(code: u8) -> (usize, bool) {
 }
 
 /// Rasterizes one mesh into `out` (`[H, W, K]` face ids; every entry is written, unused
-/// slots with `EMPTY`) and `hits` (each fragment's signed distance and nearest edge; 0 in
-/// unused slots).
-pub(crate) fn rasterize_mesh<T: Real>(
+/// slots with `EMPTY`) and `hits` (each fragment's signed distance and nearest edge; unused
+/// slots keep whatever they held).
+pub(crate) fn rasterize_mesh<T: Cached>(
     setups: &[Option<FaceSetup<T>>],
     p: PixelParams,
     out: &mut [u32],
@@ -107,20 +107,24 @@ pub(crate) fn rasterize_mesh<T: Real>(
         .zip(hits.dists.par_chunks_mut(band_len))
         .zip(hits.edges.par_chunks_mut(band_len))
         .enumerate();
-    bands.for_each_init(Scratch::default, |scratch, (band, ((ids, dists), edges))| {
-        // Nearest faces first: their fragments fill the K-lists early, and farther faces are
-        // then rejected per row before any per-pixel work.
-        let mut order = std::mem::take(&mut scratch.order);
-        order.clear();
-        order.extend(
-            bins.faces[bins.offsets[band]..bins.offsets[band + 1]]
-                .iter()
-                .filter_map(|&id| setups[id as usize].as_ref().map(|f| ((f.zmin + T::ZERO).order_key(), id))),
-        );
-        order.sort_unstable();
-        rasterize_band(setups, &order, band * BAND_ROWS, p, ids, HitsOut { dists, edges }, scratch);
-        scratch.order = order;
-    });
+    // Scratch from the pool: its K-lists are already mapped (no page faults per call).
+    bands.for_each_init(
+        || T::scratch_pool().take(Scratch::default),
+        |scratch, (band, ((ids, dists), edges))| {
+            // Nearest faces first: their fragments fill the K-lists early, and farther faces are
+            // then rejected per row before any per-pixel work.
+            let mut order = std::mem::take(&mut scratch.order);
+            order.clear();
+            order.extend(
+                bins.faces[bins.offsets[band]..bins.offsets[band + 1]]
+                    .iter()
+                    .filter_map(|&id| setups[id as usize].as_ref().map(|f| ((f.zmin + T::ZERO).order_key(), id))),
+            );
+            order.sort_unstable();
+            rasterize_band(setups, &order, band * BAND_ROWS, p, ids, HitsOut { dists, edges }, scratch);
+            scratch.order = order;
+        },
+    );
 }
 
 // Kept out of line so that profiles attribute the rasterizer's time to it.
@@ -157,6 +161,7 @@ fn rasterize_band<T: Real>(
         let Some(f) = setups[id as usize].as_ref() else { continue };
         let ya = (f.bbox[2] as usize).max(y_start);
         let yb = (f.bbox[3] as usize).min(y_end);
+        let face_rows = FaceRows::new(f);
         for y in ya..=yb {
             let py = T::of(y as f64 + 0.5);
             let Some((xa, xb)) = row_span(f, py, p.width) else { continue };
@@ -169,7 +174,7 @@ fn rasterize_band<T: Real>(
             }
             let lanes = n.div_ceil(LANES) * LANES;
             let row_out = RowOut { z: &mut row_z[..lanes], d: &mut row_d[..lanes], code: &mut row_e[..lanes] };
-            row_depths(f, T::of(xa as f64 + 0.5), py, blur, p.perspective, row_out);
+            row_depths(f, &face_rows, T::of(xa as f64 + 0.5), py, blur, p.perspective, row_out);
             for (j, ((&z, &d), &code)) in row_z[..n].iter().zip(&row_d[..n]).zip(&row_e[..n]).enumerate() {
                 let pix = row + xa + j;
                 // `+ 0` turns a −0.0 into +0.0, whose key orders correctly; +∞ marks
@@ -207,9 +212,8 @@ fn rasterize_band<T: Real>(
                 out_e[j] = e.1.code;
             }
         }
+        // Unused slots: only the id is written (shaders never read past an EMPTY id).
         out[n..].fill(EMPTY);
-        out_d[n..].fill(T::ZERO);
-        out_e[n..].fill(0);
     }
 }
 
@@ -222,23 +226,25 @@ fn rasterize_band<T: Real>(
 /// from pixel to pixel (mispredicted branches cost more than evaluating all three edge
 /// distances), and the fixed chunks let the compiler use SIMD lanes.
 #[inline]
-fn row_depths<T: Real>(f: &FaceSetup<T>, x0: T, py: T, blur: T, perspective: bool, out: RowOut<'_, T>) {
+fn row_depths<T: Real>(
+    f: &FaceSetup<T>,
+    fr: &FaceRows<T>,
+    x0: T,
+    py: T,
+    blur: T,
+    perspective: bool,
+    out: RowOut<'_, T>,
+) {
     let b0 = barycentric(f, x0, py);
     let inf = T::of(f64::INFINITY);
-    let inv_z = [T::ONE / f.z[0], T::ONE / f.z[1], T::ONE / f.z[2]];
+    let FaceRows { inv_z, tm, ab, a0_ab0 } = *fr;
     // Per edge e: t(x) = x·tm[e] + tc[e] along the edge, and the offsets of the pixel from
     // the edge's start.
-    let mut tm = [T::ZERO; 3];
     let mut tc = [T::ZERO; 3];
-    let mut ab = [[T::ZERO; 2]; 3];
     let mut ay = [T::ZERO; 3];
     for e in 0..3 {
-        let a = f.v[e];
-        let c = f.v[(e + 1) % 3];
-        ab[e] = [c[0] - a[0], c[1] - a[1]];
-        ay[e] = py - a[1];
-        tm[e] = ab[e][0] * f.inv_len2[e];
-        tc[e] = (ay[e] * ab[e][1] - a[0] * ab[e][0]) * f.inv_len2[e];
+        ay[e] = py - f.v[e][1];
+        tc[e] = (ay[e] * ab[e][1] - a0_ab0[e]) * f.inv_len2[e];
     }
     let mut j0 = 0usize;
     let chunks = out.z.chunks_exact_mut(LANES).zip(out.d.chunks_exact_mut(LANES)).zip(out.code.chunks_exact_mut(LANES));
@@ -311,6 +317,38 @@ pub(crate) struct Scratch<T: Real> {
 struct Hit<T> {
     d: T,
     code: u8,
+}
+
+/// The row-independent terms of [`row_depths`] for one face, computed once per face and band.
+#[derive(Clone, Copy)]
+struct FaceRows<T> {
+    inv_z: [T; 3],
+    /// Edge e's x step of the segment parameter, `ab[e].x / |ab[e]|²`.
+    tm: [T; 3],
+    /// Edge vectors, corner e to corner e + 1.
+    ab: [[T; 2]; 3],
+    /// `v[e].x · ab[e].x`.
+    a0_ab0: [T; 3],
+}
+
+impl<T: Real> FaceRows<T> {
+    #[inline]
+    fn new(f: &FaceSetup<T>) -> Self {
+        let mut r = Self {
+            inv_z: [T::ONE / f.z[0], T::ONE / f.z[1], T::ONE / f.z[2]],
+            tm: [T::ZERO; 3],
+            ab: [[T::ZERO; 2]; 3],
+            a0_ab0: [T::ZERO; 3],
+        };
+        for e in 0..3 {
+            let a = f.v[e];
+            let c = f.v[(e + 1) % 3];
+            r.ab[e] = [c[0] - a[0], c[1] - a[1]];
+            r.tm[e] = r.ab[e][0] * f.inv_len2[e];
+            r.a0_ab0[e] = a[0] * r.ab[e][0];
+        }
+        r
+    }
 }
 
 /// The per-lane outputs of [`row_depths`].

@@ -15,11 +15,11 @@ pub use settings::RasterSettings;
 
 use crate::error::Result;
 use crate::faces::Faces;
-use crate::pool::{Pool, Recycled};
+use crate::pool::{ObjectPool, Pool, Recycled};
 use crate::real::Real;
 use geometry::{FaceSetup, depth, sample};
 use input::{check_finite, check_vertex_shape, float_dtype, to_vec};
-use kernel::{EMPTY, HitsOut, PixelParams, rasterize_mesh, setup_faces};
+use kernel::{EMPTY, HitsOut, PixelParams, Scratch, rasterize_mesh, setup_faces};
 
 /// The result of rasterization: the face ids of the K nearest fragments of every pixel.
 ///
@@ -64,6 +64,33 @@ pub(crate) enum SetupCache {
     Empty,
 }
 
+/// Released fragment-id buffers.
+static IDS: Pool<u32> = Pool::new();
+/// Released edge-code buffers.
+static EDGES: Pool<u8> = Pool::new();
+
+/// Frees the buffers the renderer keeps for reuse.
+///
+/// [`rasterize`] and the shaders recycle their big per-call buffers (fragment ids, face
+/// setups, gradient accumulators; tens of MB at 512² with K = 50) instead of taking fresh
+/// pages from the OS on every call, which costs more than the work on some machines. A few
+/// of each kind stay allocated after the last [`Fragments`] is dropped; call this to return
+/// them, e.g. after an optimisation.
+///
+/// ```
+/// artic3d_render::release_buffers();
+/// ```
+pub fn release_buffers() {
+    IDS.clear();
+    EDGES.clear();
+    f32::setup_pool().clear();
+    f32::value_pool().clear();
+    f32::scratch_pool().clear();
+    f64::scratch_pool().clear();
+    f64::setup_pool().clear();
+    f64::value_pool().clear();
+}
+
 /// Scalar types whose face setups a [`Fragments`] can cache.
 pub(crate) trait Cached: Real {
     fn wrap(cache: Cache<Self>) -> SetupCache;
@@ -72,6 +99,8 @@ pub(crate) trait Cached: Real {
     fn setup_pool() -> &'static Pool<Option<FaceSetup<Self>>>;
     /// Released scalar buffers (gradient accumulators).
     fn value_pool() -> &'static Pool<Self>;
+    /// Released rasterizer scratch (per-band K-lists).
+    fn scratch_pool() -> &'static ObjectPool<Scratch<Self>>;
 }
 
 macro_rules! impl_cached {
@@ -92,6 +121,10 @@ macro_rules! impl_cached {
             }
             fn value_pool() -> &'static Pool<Self> {
                 static POOL: Pool<$t> = Pool::new();
+                &POOL
+            }
+            fn scratch_pool() -> &'static ObjectPool<Scratch<Self>> {
+                static POOL: ObjectPool<Scratch<$t>> = ObjectPool::new();
                 &POOL
             }
         }
@@ -285,7 +318,6 @@ fn rasterize_t<T: Cached>(
     };
     let per_image = s.width * s.height * s.faces_per_pixel;
     // Every entry is overwritten by the kernel (stale pooled contents never survive).
-    static IDS: Pool<u32> = Pool::new();
     let mut ids = IDS.take(batch * per_image, EMPTY);
     let stride = faces.num_vertices() * 3;
     let setups: Setups<T> = (0..batch)
@@ -294,7 +326,6 @@ fn rasterize_t<T: Cached>(
         })
         .collect();
     let mut dists = T::value_pool().take(batch * per_image, T::ZERO);
-    static EDGES: Pool<u8> = Pool::new();
     let mut edges = EDGES.take(batch * per_image, 0);
     ids.par_chunks_mut(per_image)
         .zip(dists.par_chunks_mut(per_image))
