@@ -147,7 +147,9 @@ impl LayeredOp {
             };
             let alpha = occupancy(&smp, inv_sigma);
             let tri = &faces[id as usize];
-            cols.extend((0..c).map(|ch| interpolate(tri, &smp.bc, colors, c, ch)));
+            for ch in 0..c {
+                cols.push(interpolate(tri, &smp.bc, colors, c, ch));
+            }
             out.push(Layer { id, smp, alpha, trans });
             trans *= T::ONE - alpha;
             if trans == T::ZERO {
@@ -238,10 +240,12 @@ impl LayeredOp {
                 for col in 0..w {
                     let pix = (b * h + row) * w + col;
                     let g = &grad[pix * (c + 1)..(pix + 1) * (c + 1)];
-                    if g.iter().all(|&x| x == T::ZERO) {
+                    let base = pix * k;
+                    // No fragments (the background alone) or no upstream gradient: nothing to
+                    // pass back.
+                    if fr.ids[base] == EMPTY || g.iter().all(|&x| x == T::ZERO) {
                         continue;
                     }
-                    let base = pix * k;
                     let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
                     let pix_hits = hits.map(|(d, e)| (&d[base..base + k], &e[base..base + k]));
                     self.layers(setups, &fr.ids[base..base + k], pix_hits, colors, px, py, &mut layers, &mut cols);
