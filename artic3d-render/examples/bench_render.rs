@@ -115,13 +115,18 @@ fn scene_of(level: u32, size: usize, parts: &[([f64; 3], [f64; 3])]) -> Scene {
 enum Shader {
     Silhouette,
     Layered,
+    /// Layered blending over fragments rasterized with `stop_at_opaque` (the same image and
+    /// gradients, fewer fragments).
+    LayeredStop,
 }
 
 fn run(s: &Scene, shader: Shader, settings: &RasterSettings, sigma: f64, weights: &Tensor, backward: bool) {
     let frags = rasterize(s.screen.as_tensor(), &s.faces, settings).unwrap();
     let out = match shader {
         Shader::Silhouette => soft_silhouette(s.screen.as_tensor(), &frags, sigma).unwrap(),
-        Shader::Layered => layered_rgb(s.screen.as_tensor(), &s.colors, &frags, sigma, &[1.0, 1.0, 1.0]).unwrap(),
+        Shader::Layered | Shader::LayeredStop => {
+            layered_rgb(s.screen.as_tensor(), &s.colors, &frags, sigma, &[1.0, 1.0, 1.0]).unwrap()
+        }
     };
     if backward {
         // Seeded with ones: measures the renderer's backward, not Candle's loss arithmetic.
@@ -167,8 +172,8 @@ fn main() {
     for level in [3u32, 4, 0] {
         // Level 0 here stands for the single-sphere anchor workload (K = 50, σ = 1e-4 only).
         let s = if level == 0 { anchor_scene(size) } else { scene(level, size) };
-        for shader in [Shader::Silhouette, Shader::Layered] {
-            if level == 0 && shader == Shader::Layered {
+        for shader in [Shader::Silhouette, Shader::Layered, Shader::LayeredStop] {
+            if level == 0 && shader != Shader::Silhouette {
                 continue;
             }
             let ch = if shader == Shader::Silhouette { 1 } else { 4 };
@@ -182,7 +187,8 @@ fn main() {
                     if only.is_some_and(|(f, kk, sg)| f != s.faces.len() || kk != k || sg != sigma) {
                         continue;
                     }
-                    let settings = RasterSettings::for_sigma(size, size, k, sigma);
+                    let settings = RasterSettings::for_sigma(size, size, k, sigma)
+                        .with_stop_at_opaque(shader == Shader::LayeredStop);
                     let frags = rasterize(s.screen.as_tensor(), &s.faces, &settings).unwrap();
                     let fragments = frags.num_fragments();
                     drop(frags);
@@ -203,7 +209,11 @@ fn main() {
             }
         }
     }
-    let name = |s: Shader| if s == Shader::Silhouette { "silhouette" } else { "layered_rgb" };
+    let name = |s: Shader| match s {
+        Shader::Silhouette => "silhouette",
+        Shader::Layered => "layered_rgb",
+        Shader::LayeredStop => "layered_rgb+stop",
+    };
     if json {
         let items: Vec<String> = rows
             .iter()

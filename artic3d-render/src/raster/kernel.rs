@@ -23,6 +23,8 @@ pub(crate) struct PixelParams {
     /// Squared blur radius, pixels².
     pub blur_px: f64,
     pub perspective: bool,
+    /// Keep fragments only up to the nearest inside one (`RasterSettings::stop_at_opaque`).
+    pub stop_at_opaque: bool,
 }
 
 /// Sets up every face of one mesh (`verts` is `[V, 3]` flattened).
@@ -151,10 +153,15 @@ fn rasterize_band<T: Real>(
     // NONE orders before every non-candidate (NONE | id, id > 0) and after every real
     // candidate.
     scratch.limits.resize(rows * p.width, T::Packed::NONE);
+    // With `stop_at_opaque`: the key of the nearest inside fragment so far (NONE: none yet).
+    scratch.opaque.clear();
+    if p.stop_at_opaque {
+        scratch.opaque.resize(rows * p.width, T::Packed::NONE);
+    }
     scratch.row_z.resize(p.width + LANES, T::ZERO);
     scratch.row_d.resize(p.width + LANES, T::ZERO);
     scratch.row_e.resize(p.width + LANES, T::ZERO);
-    let Scratch { lists, list_d, counts, limits, row_z, row_d, row_e, .. } = scratch;
+    let Scratch { lists, list_d, counts, limits, opaque, row_z, row_d, row_e, .. } = scratch;
     let blur = T::of(p.blur_px);
     let y_end = y_start + rows - 1;
     for &(zmin_key, id) in list {
@@ -190,6 +197,13 @@ fn rasterize_band<T: Real>(
                     let slots = pix * k..(pix + 1) * k;
                     let hit = Hit { d, code: code.f64() as u8 };
                     push(&mut lists[slots.clone()], &mut list_d[slots], &mut counts[pix], &mut limits[pix], key, hit);
+                    if p.stop_at_opaque {
+                        // Nothing behind the nearest inside fragment matters any more.
+                        if hit.code & 4 != 0 && key < opaque[pix] {
+                            opaque[pix] = key;
+                        }
+                        limits[pix] = limits[pix].min(opaque[pix]);
+                    }
                 }
             }
         }
@@ -200,18 +214,25 @@ fn rasterize_band<T: Real>(
         let out_d = &mut hits.dists[pix * k..(pix + 1) * k];
         let out_e = &mut hits.edges[pix * k..(pix + 1) * k];
         let n = n as usize;
+        sorted.clear();
         if n > 0 {
-            sorted.clear();
             sorted
                 .extend(lists[pix * k..pix * k + n].iter().copied().zip(list_d[pix * k..pix * k + n].iter().copied()));
             // Keys are unique (they hold the face id), so the order is total.
             sorted.sort_unstable_by_key(|e| e.0);
+            if p.stop_at_opaque {
+                // Entries pushed before a nearer inside fragment arrived are dropped here.
+                if let Some(first) = sorted.iter().position(|e| e.1.code & 4 != 0) {
+                    sorted.truncate(first + 1);
+                }
+            }
             for (j, e) in sorted.iter().enumerate() {
                 out[j] = e.0.id();
                 out_d[j] = e.1.d;
                 out_e[j] = e.1.code;
             }
         }
+        let n = sorted.len();
         // Unused slots: only the id is written (shaders never read past an EMPTY id).
         out[n..].fill(EMPTY);
     }
@@ -302,6 +323,8 @@ pub(crate) struct Scratch<T: Real> {
     counts: Vec<u8>,
     /// The farthest entry of a full list (the none-key while not full).
     limits: Vec<T::Packed>,
+    /// The nearest inside entry of each list (with `stop_at_opaque`).
+    opaque: Vec<T::Packed>,
     /// The band's faces ordered by nearest corner depth.
     order: Vec<(u64, u32)>,
     /// Candidate depths along one row of one face (+∞ for non-candidates).
@@ -365,6 +388,7 @@ impl<T: Real> Default for Scratch<T> {
             list_d: Vec::new(),
             counts: Vec::new(),
             limits: Vec::new(),
+            opaque: Vec::new(),
             order: Vec::new(),
             row_z: Vec::new(),
             row_d: Vec::new(),

@@ -315,6 +315,7 @@ fn rasterize_t<T: Cached>(
         k: s.faces_per_pixel,
         blur_px: s.blur_radius * s.ndc2_to_px2(),
         perspective: s.perspective_correct,
+        stop_at_opaque: s.stop_at_opaque,
     };
     let per_image = s.width * s.height * s.faces_per_pixel;
     // Every entry is overwritten by the kernel (stale pooled contents never survive).

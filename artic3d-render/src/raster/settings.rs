@@ -29,11 +29,27 @@ pub struct RasterSettings {
     /// Interpolate depth perspective-correctly (1/z is affine on screen). Use it with
     /// perspective cameras; the differentiable shaders always use screen-space barycentrics.
     pub perspective_correct: bool,
+    /// Keep a pixel's fragments only up to the nearest one whose face contains the pixel
+    /// centre (an *opaque* fragment), instead of the K nearest.
+    ///
+    /// [`layered_rgb`](crate::layered_rgb) gives exactly the same image and gradients either
+    /// way: an inside fragment has occupancy 1, and nothing behind it shows. The rasterizer
+    /// then skips the geometry behind the front surface (about a third less work on a
+    /// quadruped at K = 8). Leave it off for [`soft_silhouette`](crate::soft_silhouette),
+    /// whose product runs over all K fragments.
+    pub stop_at_opaque: bool,
 }
 
 impl Default for RasterSettings {
     fn default() -> Self {
-        Self { width: 512, height: 512, faces_per_pixel: 1, blur_radius: 0.0, perspective_correct: false }
+        Self {
+            width: 512,
+            height: 512,
+            faces_per_pixel: 1,
+            blur_radius: 0.0,
+            perspective_correct: false,
+            stop_at_opaque: false,
+        }
     }
 }
 
@@ -52,7 +68,7 @@ impl RasterSettings {
             height,
             faces_per_pixel,
             blur_radius: 0.5 * (1.0f64 / 1e-4 - 1.0).ln() * sigma,
-            perspective_correct: false,
+            ..Self::default()
         }
     }
 
@@ -71,6 +87,12 @@ impl RasterSettings {
     /// Turns perspective-correct depth on or off.
     pub fn with_perspective_correct(mut self, yes: bool) -> Self {
         self.perspective_correct = yes;
+        self
+    }
+
+    /// Turns [`stop_at_opaque`](Self::stop_at_opaque) on or off (for layered blending).
+    pub fn with_stop_at_opaque(mut self, yes: bool) -> Self {
+        self.stop_at_opaque = yes;
         self
     }
 

@@ -37,6 +37,32 @@ mod tests {
     }
 
     #[test]
+    fn stopping_at_the_first_opaque_fragment_changes_nothing_in_layered_blending() {
+        for dtype in [DType::F64, DType::F32] {
+            for (seed, k, sigma) in [(4, 8, 1e-3), (5, 3, 1e-4), (6, 16, 3e-3)] {
+                let (v, c, faces) = scene(dtype, seed);
+                let all = RasterSettings::for_sigma(24, 20, k, sigma);
+                let (full, cut) = (
+                    rasterize(&v, &faces, &all).unwrap(),
+                    rasterize(&v, &faces, &all.with_stop_at_opaque(true)).unwrap(),
+                );
+                assert!(cut.num_fragments() < full.num_fragments(), "seed {seed}: nothing was cut");
+                let var = candle_core::Var::from_tensor(&v).unwrap();
+                let run = |frags: &crate::Fragments| {
+                    let rgb = layered_rgb(var.as_tensor(), &c, frags, sigma, &[0.2, 0.5, 1.0]).unwrap();
+                    let w = Tensor::arange(0u32, rgb.elem_count() as u32, &Device::Cpu).unwrap();
+                    let w = (w.to_dtype(dtype).unwrap().reshape(rgb.shape()).unwrap() * 0.01).unwrap().sin().unwrap();
+                    let g = (&rgb * w).unwrap().sum_all().unwrap().backward().unwrap();
+                    (rgb, g.get(var.as_tensor()).unwrap().clone())
+                };
+                let ((a, ga), (b, gb)) = (run(&full), run(&cut));
+                assert_eq!(max_diff(&a, &b), 0.0, "image, seed {seed}");
+                assert_eq!(max_diff(&ga, &gb), 0.0, "gradient, seed {seed}");
+            }
+        }
+    }
+
+    #[test]
     fn the_rasterizers_distances_give_the_same_images_as_recomputing() {
         for (dtype, tol) in [(DType::F64, 1e-12), (DType::F32, 2e-5)] {
             for (seed, k, sigma) in [(1, 4, 1e-3), (2, 8, 1e-4), (3, 1, 3e-3)] {
