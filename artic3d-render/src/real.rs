@@ -49,6 +49,8 @@ pub trait Real:
     fn finite(self) -> bool;
     /// Largest integer not greater than the value.
     fn floor(self) -> Self;
+    /// `floor(x)` as an `i32`, saturating at ±10⁹ (far outside any image); no libm call.
+    fn floor_i32(self) -> i32;
     /// An integer key with the same order as the value, for non-negative values that are not
     /// NaN (+0.0 and positive numbers, +∞ included). Used to sort fragments by depth.
     fn order_key(self) -> u64;
@@ -134,6 +136,13 @@ macro_rules! impl_real {
             #[inline]
             fn floor(self) -> Self {
                 <$t>::floor(self)
+            }
+            #[inline]
+            fn floor_i32(self) -> i32 {
+                // Exact: |x| ≤ 1e9 < 2³¹, and a float that large is an integer already.
+                let x = self.max(-1e9).min(1e9);
+                let i = x as i32;
+                if (i as $t) > x { i - 1 } else { i }
             }
             #[inline]
             fn order_key(self) -> u64 {

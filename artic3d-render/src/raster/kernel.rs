@@ -5,7 +5,7 @@
 use rayon::prelude::*;
 
 use super::Cached;
-use super::geometry::{FaceSetup, barycentric, floor_index, is_inside, setup_face};
+use super::geometry::{FaceSetup, barycentric, is_inside, setup_face};
 use crate::pool::Recycled;
 use crate::real::{FragmentKey, Real};
 
@@ -268,6 +268,9 @@ fn row_depths<T: Real>(
         tc[e] = (ay[e] * ab[e][1] - a0_ab0[e]) * f.inv_len2[e];
     }
     let mut j0 = 0usize;
+    // Lane offsets as floats (exact small integers): `dx = j0 + l` without an int → float
+    // conversion per lane.
+    let lane: [T; LANES] = std::array::from_fn(|l| T::of(l as f64));
     let chunks = out.z.chunks_exact_mut(LANES).zip(out.d.chunks_exact_mut(LANES)).zip(out.code.chunks_exact_mut(LANES));
     for ((chunk, chunk_d), chunk_e) in chunks {
         // Fixed-size lanes (computed into arrays, then copied out) keep the loop vectorised.
@@ -275,7 +278,7 @@ fn row_depths<T: Real>(
         let mut ds = [T::ZERO; LANES];
         let mut es = [T::ZERO; LANES];
         for l in 0..LANES {
-            let dx = T::of((j0 + l) as f64);
+            let dx = T::of(j0 as f64) + lane[l];
             let px = x0 + dx;
             let b = [b0[0] + f.gx[0] * dx, b0[1] + f.gx[1] * dx, b0[2] + f.gx[2] * dx];
             let inside = is_inside(f, b);
@@ -419,10 +422,10 @@ fn row_span<T: Real>(f: &FaceSetup<T>, py: T, width: usize) -> Option<(usize, us
         let slack = T::of(0.05) + T::of(1e-4) * (m.max_r(-m) + f.span_q[i].max_r(-f.span_q[i]));
         if f.span_lower[i] {
             // Columns j with centre j + 0.5 ≥ x − slack.
-            lo = lo.max(floor_index(x - T::of(0.5) - slack) as i32 + 1);
+            lo = lo.max((x - T::of(0.5) - slack).floor_i32() + 1);
         } else {
             // Columns j with centre j + 0.5 ≤ x + slack.
-            hi = hi.min(floor_index(x + slack - T::of(0.5)) as i32);
+            hi = hi.min((x + slack - T::of(0.5)).floor_i32());
         }
     }
     let lo = lo.max(0);
