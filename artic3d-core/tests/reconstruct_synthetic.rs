@@ -140,20 +140,26 @@ fn fits_silhouettes_and_recovers_limb_poses() {
     let fit = render_masks(&rec.model, &ids, 2, false, size).unwrap();
     let ious: Vec<f64> = (0..n).map(|i| mask_iou(&fit[i], &rec.obs.mask_values[i])).collect();
     eprintln!("IoU per image: {ious:.3?}");
-    // Limb poses: bone directions in the canonical frame, fitted vs true.
+    // Limb poses: bone directions in the canonical frame (x lateral, y up, z forward), fitted
+    // vs true. The true front legs swing in the sagittal (y, z) plane, which these near-side
+    // views see; how far a leg splays sideways (x) barely changes a side-view silhouette, so
+    // that part is left to the pose prior and only bounded loosely.
     let theta_fit =
         rec.model.instances.bone_rot.as_tensor().broadcast_add(&rec.model.bone_rot_rest.unsqueeze(0).unwrap()).unwrap();
     let theta_gt = Tensor::from_vec(gt_pose(n, nb), (n, nb, 3), &dev).unwrap();
     let (a, b) = (bone_dirs(&rec.model, &theta_fit), bone_dirs(&gt, &theta_gt));
-    let mut errors = Vec::new();
+    let swing = |d: &[f32; 3]| d[2].atan2(-d[1]).to_degrees();
+    let (mut swing_errors, mut errors) = (Vec::new(), Vec::new());
     for i in 0..n {
         for bone in [2, 3] {
+            swing_errors.push((swing(&a[i][bone]) - swing(&b[i][bone])).abs());
             let cos: f32 = (0..3).map(|k| a[i][bone][k] * b[i][bone][k]).sum();
-            let deg = cos.clamp(-1.0, 1.0).acos().to_degrees();
-            errors.push(deg);
+            errors.push(cos.clamp(-1.0, 1.0).acos().to_degrees());
         }
     }
+    eprintln!("front-leg swing errors (degrees): {swing_errors:.1?}");
     eprintln!("front-leg direction errors (degrees): {errors:.1?}");
     assert!(ious.iter().all(|&v| v >= 0.9), "IoU below 0.9: {ious:?}");
-    assert!(errors.iter().all(|&e| e < 15.0), "limb direction errors: {errors:?}");
+    assert!(swing_errors.iter().all(|&e| e < 15.0), "limb swing errors: {swing_errors:?}");
+    assert!(errors.iter().all(|&e| e < 40.0), "limb direction errors: {errors:?}");
 }

@@ -6,7 +6,8 @@
 //! - [`Camera`]: orthographic and perspective cameras in the OpenCV frame, projecting
 //!   `[B, V, 3]` world vertices to screen vertices `(u, v, z)` (differentiable).
 //! - [`rasterize`]: for every pixel the K nearest faces within the blur radius, by coarse
-//!   row-band binning and rayon; only face ids are stored ([`Fragments`]).
+//!   row-band binning and rayon; face ids plus each fragment's distance and nearest edge
+//!   ([`Fragments`]), in recycled buffers ([`release_buffers`]).
 //! - [`soft_silhouette`] and [`layered_rgb`]: differentiable shaders (Candle custom ops with
 //!   hand-written backward passes, checked against finite differences).
 //! - [`hard_render`]: K = 1 face ids, barycentrics, depth, attributes, part labels, visibility.

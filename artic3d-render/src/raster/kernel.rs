@@ -1,6 +1,6 @@
 //! The CPU rasterization kernel: face setup, binning into row bands, and K-nearest
-//! fragment lists per pixel. Output: face ids only (`EMPTY` padding); every shader
-//! recomputes barycentrics and distances from them.
+//! fragment lists per pixel. Output: face ids (`EMPTY` padding) and, per fragment, the signed
+//! distance and nearest-edge code the row kernel found (the shaders reuse them).
 
 use rayon::prelude::*;
 

@@ -23,11 +23,13 @@ use kernel::{EMPTY, HitsOut, PixelParams, Scratch, rasterize_mesh, setup_faces};
 
 /// The result of rasterization: the face ids of the K nearest fragments of every pixel.
 ///
-/// Only ids are stored (4 bytes per fragment); barycentrics, depths and distances are
-/// recomputed from the vertices when needed ([`Fragments::details`]) and by the shaders'
-/// backward passes. Face ids index the shared [`Faces`] list (not a packed batch index).
-/// It also keeps the rasterized vertices and their per-face setup records (about 120 bytes a
-/// face), which the shaders reuse when given the same vertices.
+/// Face ids index the shared [`Faces`] list (not a packed batch index). Alongside the ids it
+/// keeps what the rasterizer computed for the vertices it saw: their per-face setup records
+/// (about 150 bytes a face) and, per fragment, the signed distance to the face's boundary
+/// and the nearest edge (5 bytes in f32), which the shaders reuse when given the same
+/// vertices and recompute otherwise. Barycentrics and depths are recomputed when needed
+/// ([`Fragments::details`]). The buffers are recycled when the last clone is dropped
+/// ([`release_buffers`]).
 #[derive(Clone, Debug)]
 pub struct Fragments {
     pub(crate) ids: Arc<Recycled<u32>>,
