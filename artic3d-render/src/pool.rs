@@ -13,18 +13,25 @@
 use std::ops::{Deref, DerefMut};
 use std::sync::Mutex;
 
-/// How many released buffers a pool keeps (the largest ones).
-const KEPT: usize = 4;
+/// How many released buffers a pool keeps by default (the largest ones).
+pub(crate) const KEPT: usize = 4;
 
 /// A set of released vectors of `T`, shared by all threads.
 pub(crate) struct Pool<T> {
     free: Mutex<Vec<Vec<T>>>,
+    /// How many released buffers it keeps.
+    kept: usize,
 }
 
 impl<T: Clone> Pool<T> {
-    /// An empty pool (usable in a `static`).
+    /// An empty pool that keeps the [`KEPT`] largest released buffers (usable in a `static`).
     pub(crate) const fn new() -> Self {
-        Self { free: Mutex::new(Vec::new()) }
+        Self::keeping(KEPT)
+    }
+
+    /// An empty pool that keeps the `kept` largest released buffers.
+    pub(crate) const fn keeping(kept: usize) -> Self {
+        Self { free: Mutex::new(Vec::new()), kept }
     }
 
     /// A vector of exactly `len` elements: a released one with enough capacity if there is
@@ -72,7 +79,7 @@ impl<T: Clone> Pool<T> {
         }
         let mut free = self.free.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         free.push(v);
-        if free.len() > KEPT {
+        if free.len() > self.kept {
             let smallest = free.iter().enumerate().min_by_key(|(_, v)| v.capacity()).map(|(i, _)| i);
             if let Some(i) = smallest {
                 free.swap_remove(i);

@@ -87,6 +87,8 @@ pub fn release_buffers() {
     EDGES.clear();
     f32::setup_pool().clear();
     f32::value_pool().clear();
+    f32::dist_pool().clear();
+    f64::dist_pool().clear();
     f32::scratch_pool().clear();
     f64::scratch_pool().clear();
     f64::setup_pool().clear();
@@ -101,6 +103,9 @@ pub(crate) trait Cached: Real {
     fn setup_pool() -> &'static Pool<Option<FaceSetup<Self>>>;
     /// Released scalar buffers (gradient accumulators).
     fn value_pool() -> &'static Pool<Self>;
+    /// Released per-fragment distance buffers (kept apart from the small accumulators, which
+    /// would otherwise take the big buffers).
+    fn dist_pool() -> &'static Pool<Self>;
     /// Released rasterizer scratch (per-band K-lists).
     fn scratch_pool() -> &'static ObjectPool<Scratch<Self>>;
 }
@@ -122,6 +127,12 @@ macro_rules! impl_cached {
                 &POOL
             }
             fn value_pool() -> &'static Pool<Self> {
+                // A backward pass holds up to 8 per image at once (`shade::driver`); they are
+                // small (one value per vertex and channel).
+                static POOL: Pool<$t> = Pool::keeping(16);
+                &POOL
+            }
+            fn dist_pool() -> &'static Pool<Self> {
                 static POOL: Pool<$t> = Pool::new();
                 &POOL
             }
@@ -328,7 +339,7 @@ fn rasterize_t<T: Cached>(
             setup_faces(&verts[b * stride..(b + 1) * stride], faces.indices(), T::of(params.blur_px), s.width, s.height)
         })
         .collect();
-    let mut dists = T::value_pool().take(batch * per_image, T::ZERO);
+    let mut dists = T::dist_pool().take(batch * per_image, T::ZERO);
     let mut edges = EDGES.take(batch * per_image, 0);
     ids.par_chunks_mut(per_image)
         .zip(dists.par_chunks_mut(per_image))
