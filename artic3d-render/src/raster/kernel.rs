@@ -171,7 +171,11 @@ fn rasterize_band<T: Real>(
         let face_rows = FaceRows::new(f);
         for y in ya..=yb {
             let py = T::of(y as f64 + 0.5);
-            let Some((xa, xb)) = row_span(f, py, p.width) else { continue };
+            // Narrow faces: one lane chunk covers the bbox row, and the exact per-lane test is
+            // cheaper than the span computation (2–3 % of the rasterizer at 20k faces).
+            let narrow = f.bbox[1] - f.bbox[0] < LANES as i32;
+            let span = if narrow { Some((f.bbox[0] as usize, f.bbox[1] as usize)) } else { row_span(f, py, p.width) };
+            let Some((xa, xb)) = span else { continue };
             let row = (y - y_start) * p.width;
             let n = xb - xa + 1;
             // Skip rows where every pixel's list is full of nearer fragments.
