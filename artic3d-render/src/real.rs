@@ -73,39 +73,29 @@ pub trait FragmentKey: Copy + Ord + Send + Sync + Debug + 'static {
     fn id(self) -> u32;
 }
 
-impl FragmentKey for u64 {
-    const NONE: Self = (u32::MAX as u64) << 32;
-    #[inline]
-    fn pack(key: u64, id: u32) -> Self {
-        debug_assert!(key < u64::from(u32::MAX));
-        (key << 32) | u64::from(id)
-    }
-    #[inline]
-    fn none_with(id: u32) -> Self {
-        Self::NONE | u64::from(id)
-    }
-    #[inline]
-    fn id(self) -> u32 {
-        self as u32
-    }
+/// `FragmentKey` for `$t`, packing a depth key of `$depth`'s width above a 32-bit face id.
+macro_rules! impl_fragment_key {
+    ($t:ty, $depth:ty) => {
+        impl FragmentKey for $t {
+            const NONE: Self = (<$depth>::MAX as $t) << 32;
+            #[inline]
+            fn pack(key: u64, id: u32) -> Self {
+                debug_assert!(key < <$depth>::MAX as u64);
+                (<$t>::from(key) << 32) | <$t>::from(id)
+            }
+            #[inline]
+            fn none_with(id: u32) -> Self {
+                Self::NONE | <$t>::from(id)
+            }
+            #[inline]
+            fn id(self) -> u32 {
+                self as u32
+            }
+        }
+    };
 }
-
-impl FragmentKey for u128 {
-    const NONE: Self = (u64::MAX as u128) << 32;
-    #[inline]
-    fn pack(key: u64, id: u32) -> Self {
-        debug_assert!(key < u64::MAX);
-        (u128::from(key) << 32) | u128::from(id)
-    }
-    #[inline]
-    fn none_with(id: u32) -> Self {
-        Self::NONE | u128::from(id)
-    }
-    #[inline]
-    fn id(self) -> u32 {
-        self as u32
-    }
-}
+impl_fragment_key!(u64, u32);
+impl_fragment_key!(u128, u64);
 
 macro_rules! impl_real {
     ($t:ty, $packed:ty) => {

@@ -169,11 +169,11 @@ fn rasterize_band<T: Real>(
         let ya = (f.bbox[2] as usize).max(y_start);
         let yb = (f.bbox[3] as usize).min(y_end);
         let face_rows = FaceRows::new(f);
+        // Narrow faces: one lane chunk covers the bbox row, and the exact per-lane test is
+        // cheaper than the span computation (2–3 % of the rasterizer at 20k faces).
+        let narrow = f.bbox[1] - f.bbox[0] < LANES as i32;
         for y in ya..=yb {
             let py = T::of(y as f64 + 0.5);
-            // Narrow faces: one lane chunk covers the bbox row, and the exact per-lane test is
-            // cheaper than the span computation (2–3 % of the rasterizer at 20k faces).
-            let narrow = f.bbox[1] - f.bbox[0] < LANES as i32;
             let span = if narrow { Some((f.bbox[0] as usize, f.bbox[1] as usize)) } else { row_span(f, py, p.width) };
             let Some((xa, xb)) = span else { continue };
             let row = (y - y_start) * p.width;
@@ -203,7 +203,7 @@ fn rasterize_band<T: Real>(
                     push(&mut lists[slots.clone()], &mut list_d[slots], &mut counts[pix], &mut limits[pix], key, hit);
                     if p.stop_at_opaque {
                         // Nothing behind the nearest inside fragment matters any more.
-                        if hit.code & 4 != 0 && key < opaque[pix] {
+                        if decode_edge(hit.code).1 && key < opaque[pix] {
                             opaque[pix] = key;
                         }
                         limits[pix] = limits[pix].min(opaque[pix]);
@@ -226,7 +226,7 @@ fn rasterize_band<T: Real>(
             sorted.sort_unstable_by_key(|e| e.0);
             if p.stop_at_opaque {
                 // Entries pushed before a nearer inside fragment arrived are dropped here.
-                if let Some(first) = sorted.iter().position(|e| e.1.code & 4 != 0) {
+                if let Some(first) = sorted.iter().position(|e| decode_edge(e.1.code).1) {
                     sorted.truncate(first + 1);
                 }
             }

@@ -45,15 +45,33 @@ pub struct Fragments {
 pub(crate) type Setups<T> = Vec<Recycled<Option<FaceSetup<T>>>>;
 
 /// What the rasterizer computed on the way, for the shaders: the screen vertices it saw,
-/// every mesh's face setups, and each fragment's signed squared distance in pixels²
-/// (negative inside; `[B, H, W, K]` like the ids).
+/// every mesh's face setups, and (for those vertices) each fragment's [`Hits`].
 #[derive(Debug)]
 pub(crate) struct Cache<T: Clone + 'static> {
     pub verts: Vec<T>,
     pub setups: Setups<T>,
-    pub dists: Option<Recycled<T>>,
-    /// Each fragment's nearest edge and inside flag (`kernel::decode_edge`), with `dists`.
-    pub edges: Option<Recycled<u8>>,
+    pub hits: Option<Hits<T>>,
+}
+
+/// Per fragment, `[B, H, W, K]` like the ids: what the rasterizer's row kernel found.
+#[derive(Debug)]
+pub(crate) struct Hits<T: Clone + 'static> {
+    /// Signed squared distance to the face's boundary in pixels² (negative inside).
+    pub dists: Recycled<T>,
+    /// Nearest edge and inside flag (`kernel::decode_edge`).
+    pub edges: Recycled<u8>,
+}
+
+impl<T: Clone + 'static> Cache<T> {
+    /// The fragments' signed distances, when the rasterizer's hits apply.
+    pub fn dists(&self) -> Option<&[T]> {
+        self.hits.as_ref().map(|h| &h.dists[..])
+    }
+
+    /// The fragments' signed distances and edge codes, when the rasterizer's hits apply.
+    pub fn hits(&self) -> Option<(&[T], &[u8])> {
+        self.hits.as_ref().map(|h| (&h.dists[..], &h.edges[..]))
+    }
 }
 
 /// The vertices a [`Fragments`] was rasterized from and their face setups.
@@ -256,7 +274,7 @@ impl Fragments {
             return Arc::clone(c);
         }
         let setups = (0..self.batch).map(|b| self.setups(verts, b)).collect();
-        Arc::new(Cache { verts: Vec::new(), setups, dists: None, edges: None })
+        Arc::new(Cache { verts: Vec::new(), setups, hits: None })
     }
 
     /// The same fragments without the rasterizer's cache, so shaders recompute everything.
@@ -346,6 +364,6 @@ fn rasterize_t<T: Cached>(
         .zip(edges.par_chunks_mut(per_image))
         .zip(&setups)
         .for_each(|(((out, dists), edges), setups)| rasterize_mesh(setups, params, out, HitsOut { dists, edges }));
-    let cache = T::wrap(Cache { verts, setups, dists: Some(dists), edges: Some(edges) });
+    let cache = T::wrap(Cache { verts, setups, hits: Some(Hits { dists, edges }) });
     Ok(Fragments { ids: Arc::new(ids), faces: faces.clone(), settings: s, batch, cache })
 }

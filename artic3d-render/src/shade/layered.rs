@@ -101,7 +101,19 @@ struct Layer<T> {
 /// The layered occupancy of a fragment: 1 inside, `exp(−d²/σ)` outside.
 #[inline]
 fn occupancy<T: Real>(smp: &Sample<T>, inv_sigma: T) -> T {
-    if smp.inside { T::ONE } else { (-smp.d2 * inv_sigma).exp() }
+    if smp.inside { T::ONE } else { occupancy_outside(smp.d2, inv_sigma) }
+}
+
+/// [`occupancy`] from a signed squared distance (negative inside, as the rasterizer stores it;
+/// an inside fragment at distance 0 gives `exp(0) = 1` either way).
+#[inline]
+fn occupancy_signed<T: Real>(dist: T, inv_sigma: T) -> T {
+    if dist < T::ZERO { T::ONE } else { occupancy_outside(dist, inv_sigma) }
+}
+
+#[inline]
+fn occupancy_outside<T: Real>(d2: T, inv_sigma: T) -> T {
+    (-d2 * inv_sigma).exp()
 }
 
 /// Channel `ch` of the attributes (`[V, C]`) of triangle `tri` at clipped barycentrics `bc`.
@@ -166,7 +178,7 @@ impl LayeredOp {
         let nv = fr.faces.num_vertices();
         let all = fr.all_setups(verts);
         let setups = &all.setups;
-        let dists = all.dists.as_deref();
+        let dists = all.dists();
         let mut out = vec![T::ZERO; fr.batch * h * w * (c + 1)];
         let faces = fr.faces.indices();
         let inv_sigma = T::of(1.0 / self.sigma_px);
@@ -190,8 +202,7 @@ impl LayeredOp {
                     let (bc, alpha) = match dists {
                         Some(d) => {
                             let bc = clipped_barycentric(barycentric(f, px, py));
-                            let d = d[base + kk];
-                            (bc, if d < T::ZERO { T::ONE } else { (-d * inv_sigma).exp() })
+                            (bc, occupancy_signed(d[base + kk], inv_sigma))
                         }
                         None => {
                             let smp = sample(f, px, py);
@@ -227,7 +238,7 @@ impl LayeredOp {
         let inv_sigma = T::of(1.0 / self.sigma_px);
         let all = fr.all_setups(verts);
         let setups = &all.setups;
-        let hits = all.dists.as_deref().zip(all.edges.as_deref());
+        let hits = all.hits();
         accumulate(fr.batch, h, nv * (3 + c), |b, rows, acc| {
             let (acc_pos, acc_col) = acc.split_at_mut(nv * 3);
             let setups = &setups[b];

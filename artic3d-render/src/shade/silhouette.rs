@@ -66,7 +66,7 @@ impl SilhouetteOp {
         let inv_sigma = T::of(1.0 / self.sigma_px);
         let all = fr.all_setups(verts);
         let setups = &all.setups;
-        let dists = all.dists.as_deref();
+        let dists = all.dists();
         let mut out = vec![T::ZERO; fr.batch * h * w];
         for_each_band(&mut out, h, w, 1, |b, y0, rows| {
             let setups = &setups[b];
@@ -106,7 +106,7 @@ impl SilhouetteOp {
         let faces = fr.faces.indices();
         let all = fr.all_setups(verts);
         let setups = &all.setups;
-        let hits = all.dists.as_deref().zip(all.edges.as_deref());
+        let hits = all.hits();
         accumulate(fr.batch, h, nv * 3, |b, rows, acc| {
             let setups = &setups[b];
             let mut layer = Vec::with_capacity(k);
