@@ -48,17 +48,30 @@ pub(crate) fn setup_faces<T: Cached>(
     out
 }
 
-/// Face ids per band, in increasing face order (CSR: `offsets[band]..offsets[band + 1]`).
+/// Faces per band, nearest first (CSR: `offsets[band]..offsets[band + 1]`), each with its
+/// nearest corner's depth key.
 pub(crate) struct Bins {
     pub offsets: Vec<usize>,
-    pub faces: Vec<u32>,
+    /// `(depth key of the nearest corner, face id)`, increasing within each band.
+    pub faces: Vec<(u64, u32)>,
 }
 
-pub(crate) fn bin_faces<T: Real>(setups: &[Option<FaceSetup<T>>], height: usize) -> Bins {
+/// Bins the faces into row bands. The faces are sorted by nearest depth once, then
+/// distributed in that order, so every band's list comes out sorted.
+pub(crate) fn bin_faces<T: Real>(setups: &[Option<FaceSetup<T>>], height: usize, order: &mut Vec<(u64, u32)>) -> Bins {
     let bands = height.div_ceil(BAND_ROWS);
+    order.clear();
+    order.extend(
+        setups.iter().enumerate().filter_map(|(id, s)| s.as_ref().map(|f| ((f.zmin + T::ZERO).order_key(), id as u32))),
+    );
+    // Keys are unique pairs (they hold the face id), so the order is total.
+    order.par_sort_unstable();
     let mut counts = vec![0usize; bands + 1];
-    for s in setups.iter().flatten() {
-        for band in s.bbox[2] as usize / BAND_ROWS..=s.bbox[3] as usize / BAND_ROWS {
+    // (`order` holds set-up faces only; a missing one would get no band.)
+    let band_range =
+        |id: u32| setups[id as usize].as_ref().map(|f| f.bbox[2] as usize / BAND_ROWS..=f.bbox[3] as usize / BAND_ROWS);
+    for &(_, id) in order.iter() {
+        for band in band_range(id).into_iter().flatten() {
             counts[band + 1] += 1;
         }
     }
@@ -66,13 +79,11 @@ pub(crate) fn bin_faces<T: Real>(setups: &[Option<FaceSetup<T>>], height: usize)
         counts[i] += counts[i - 1];
     }
     let mut fill = counts.clone();
-    let mut faces = vec![0u32; counts[bands]];
-    for (id, s) in setups.iter().enumerate() {
-        if let Some(s) = s {
-            for band in s.bbox[2] as usize / BAND_ROWS..=s.bbox[3] as usize / BAND_ROWS {
-                faces[fill[band]] = id as u32;
-                fill[band] += 1;
-            }
+    let mut faces = vec![(0u64, 0u32); counts[bands]];
+    for &entry in order.iter() {
+        for band in band_range(entry.1).into_iter().flatten() {
+            faces[fill[band]] = entry;
+            fill[band] += 1;
         }
     }
     Bins { offsets: counts, faces }
@@ -102,7 +113,10 @@ pub(crate) fn rasterize_mesh<T: Cached>(
     out: &mut [u32],
     hits: HitsOut<'_, T>,
 ) {
-    let bins = bin_faces(setups, p.height);
+    let bins = {
+        let mut scratch = T::scratch_pool().take(Scratch::default);
+        bin_faces(setups, p.height, &mut scratch.order)
+    };
     let band_len = BAND_ROWS * p.width * p.k;
     let bands = out
         .par_chunks_mut(band_len)
@@ -115,16 +129,8 @@ pub(crate) fn rasterize_mesh<T: Cached>(
         |scratch, (band, ((ids, dists), edges))| {
             // Nearest faces first: their fragments fill the K-lists early, and farther faces are
             // then rejected per row before any per-pixel work.
-            let mut order = std::mem::take(&mut scratch.order);
-            order.clear();
-            order.extend(
-                bins.faces[bins.offsets[band]..bins.offsets[band + 1]]
-                    .iter()
-                    .filter_map(|&id| setups[id as usize].as_ref().map(|f| ((f.zmin + T::ZERO).order_key(), id))),
-            );
-            order.sort_unstable();
-            rasterize_band(setups, &order, band * BAND_ROWS, p, ids, HitsOut { dists, edges }, scratch);
-            scratch.order = order;
+            let list = &bins.faces[bins.offsets[band]..bins.offsets[band + 1]];
+            rasterize_band(setups, list, band * BAND_ROWS, p, ids, HitsOut { dists, edges }, scratch);
         },
     );
 }
@@ -142,26 +148,23 @@ fn rasterize_band<T: Real>(
 ) {
     let k = p.k;
     let rows = ids.len() / (p.width * k);
-    // Candidate lists per pixel: appended while not full, then a max-heap whose root (the
-    // farthest entry) a nearer candidate replaces; sorted once at the end of the band. Stale
-    // list entries are never read (`counts`).
+    // Per pixel, the candidates so far sorted front to back: packed keys in `lists`, their
+    // distances and edge codes directly in the output slots (moved along with the keys).
+    // Faces arrive nearest first, so a new fragment mostly lands at the back: insertion
+    // costs little, and no sort is left for the end. Entries past `counts` are stale.
     scratch.lists.resize(ids.len(), T::Packed::NONE);
-    scratch.list_d.resize(ids.len(), Hit { d: T::ZERO, code: 0 });
     scratch.counts.clear();
     scratch.counts.resize(rows * p.width, 0);
     scratch.limits.clear();
     // NONE orders before every non-candidate (NONE | id, id > 0) and after every real
     // candidate.
     scratch.limits.resize(rows * p.width, T::Packed::NONE);
-    // With `stop_at_opaque`: the key of the nearest inside fragment so far (NONE: none yet).
-    scratch.opaque.clear();
-    if p.stop_at_opaque {
-        scratch.opaque.resize(rows * p.width, T::Packed::NONE);
-    }
     scratch.row_z.resize(p.width + LANES, T::ZERO);
     scratch.row_d.resize(p.width + LANES, T::ZERO);
     scratch.row_e.resize(p.width + LANES, T::ZERO);
-    let Scratch { lists, list_d, counts, limits, opaque, row_z, row_d, row_e, .. } = scratch;
+    let Scratch { lists: keys, counts, limits, row_z, row_d, row_e, .. } = scratch;
+    let HitsOut { dists, edges } = hits;
+    let mut lists = BandLists { k, keys, dists, edges, counts, limits };
     let blur = T::of(p.blur_px);
     let y_end = y_start + rows - 1;
     for &(zmin_key, id) in list {
@@ -172,73 +175,95 @@ fn rasterize_band<T: Real>(
         // Narrow faces: one lane chunk covers the bbox row, and the exact per-lane test is
         // cheaper than the span computation (2–3 % of the rasterizer at 20k faces).
         let narrow = f.bbox[1] - f.bbox[0] < LANES as i32;
+        let spans = (!narrow).then(|| RowSpans::new(f, p.width));
         for y in ya..=yb {
             let py = T::of(y as f64 + 0.5);
-            let span = if narrow { Some((f.bbox[0] as usize, f.bbox[1] as usize)) } else { row_span(f, py, p.width) };
+            let span = match &spans {
+                Some(spans) => spans.at(py),
+                None => Some((f.bbox[0] as usize, f.bbox[1] as usize)),
+            };
             let Some((xa, xb)) = span else { continue };
             let row = (y - y_start) * p.width;
             let n = xb - xa + 1;
             // Skip rows where every pixel's list is full of nearer fragments.
             let nearest = T::Packed::pack(zmin_key, 0);
-            if limits[row + xa..=row + xb].iter().all(|l| *l < nearest) {
+            if lists.limits[row + xa..=row + xb].iter().all(|l| *l < nearest) {
                 continue;
             }
             let lanes = n.div_ceil(LANES) * LANES;
             let row_out = RowOut { z: &mut row_z[..lanes], d: &mut row_d[..lanes], code: &mut row_e[..lanes] };
             row_depths(f, &face_rows, T::of(xa as f64 + 0.5), py, blur, p.perspective, row_out);
             for (j, ((&z, &d), &code)) in row_z[..n].iter().zip(&row_d[..n]).zip(&row_e[..n]).enumerate() {
+                // +∞ marks non-candidates.
+                if !(z < T::of(f64::INFINITY)) {
+                    continue;
+                }
                 let pix = row + xa + j;
-                // `+ 0` turns a −0.0 into +0.0, whose key orders correctly; +∞ marks
-                // non-candidates and orders after every finite depth.
-                let key = if z < T::of(f64::INFINITY) {
-                    T::Packed::pack((z + T::ZERO).order_key(), id)
-                } else {
-                    T::Packed::none_with(id)
-                };
-                // Non-candidates carry the none-key; a full list whose farthest entry orders
-                // before the candidate (depth, then face id) cannot take it.
-                if key < limits[pix] {
-                    let slots = pix * k..(pix + 1) * k;
-                    let hit = Hit { d, code: code.f64() as u8 };
-                    push(&mut lists[slots.clone()], &mut list_d[slots], &mut counts[pix], &mut limits[pix], key, hit);
-                    if p.stop_at_opaque {
-                        // Nothing behind the nearest inside fragment matters any more.
-                        if decode_edge(hit.code).1 && key < opaque[pix] {
-                            opaque[pix] = key;
-                        }
-                        limits[pix] = limits[pix].min(opaque[pix]);
-                    }
+                // `+ 0` turns a −0.0 into +0.0, whose key orders correctly. A full list whose
+                // farthest entry orders before the candidate (depth, then face id) cannot
+                // take it.
+                let key = T::Packed::pack((z + T::ZERO).order_key(), id);
+                if key < lists.limits[pix] {
+                    lists.insert(pix, key, d, code.f64() as u8, p.stop_at_opaque);
                 }
             }
         }
     }
-    let mut sorted = Vec::with_capacity(k);
+    let BandLists { keys, counts, .. } = lists;
     for (pix, &n) in counts.iter().enumerate() {
         let out = &mut ids[pix * k..(pix + 1) * k];
-        let out_d = &mut hits.dists[pix * k..(pix + 1) * k];
-        let out_e = &mut hits.edges[pix * k..(pix + 1) * k];
         let n = n as usize;
-        sorted.clear();
-        if n > 0 {
-            sorted
-                .extend(lists[pix * k..pix * k + n].iter().copied().zip(list_d[pix * k..pix * k + n].iter().copied()));
-            // Keys are unique (they hold the face id), so the order is total.
-            sorted.sort_unstable_by_key(|e| e.0);
-            if p.stop_at_opaque {
-                // Entries pushed before a nearer inside fragment arrived are dropped here.
-                if let Some(first) = sorted.iter().position(|e| decode_edge(e.1.code).1) {
-                    sorted.truncate(first + 1);
-                }
-            }
-            for (j, e) in sorted.iter().enumerate() {
-                out[j] = e.0.id();
-                out_d[j] = e.1.d;
-                out_e[j] = e.1.code;
-            }
+        for (o, key) in out.iter_mut().zip(&keys[pix * k..pix * k + n]) {
+            *o = key.id();
         }
-        let n = sorted.len();
         // Unused slots: only the id is written (shaders never read past an EMPTY id).
         out[n..].fill(EMPTY);
+    }
+}
+
+/// The band's candidate lists: per pixel, `k` slots of keys sorted front to back with their
+/// distances and edge codes, `counts` of them valid, and `limits` the key a newcomer must
+/// order before.
+struct BandLists<'a, P, T> {
+    k: usize,
+    keys: &'a mut [P],
+    dists: &'a mut [T],
+    edges: &'a mut [u8],
+    counts: &'a mut [u8],
+    limits: &'a mut [P],
+}
+
+impl<P: FragmentKey, T: Copy> BandLists<'_, P, T> {
+    /// Inserts a candidate into pixel `pix`'s list (the caller has checked
+    /// `key < limits[pix]`), dropping the farthest entry of a full list. With
+    /// `stop_at_opaque`, an inside fragment drops every entry behind it and then bounds the
+    /// list itself.
+    #[inline(always)]
+    fn insert(&mut self, pix: usize, key: P, dist: T, code: u8, stop_at_opaque: bool) {
+        let k = self.k;
+        let base = pix * k;
+        // A full list loses its last entry (it orders after `key`).
+        let n = (self.counts[pix] as usize + 1).min(k);
+        let mut i = base + n - 1;
+        while i > base && self.keys[i - 1] > key {
+            self.keys[i] = self.keys[i - 1];
+            self.dists[i] = self.dists[i - 1];
+            self.edges[i] = self.edges[i - 1];
+            i -= 1;
+        }
+        self.keys[i] = key;
+        self.dists[i] = dist;
+        self.edges[i] = code;
+        if stop_at_opaque && decode_edge(code).1 {
+            // Nothing behind the nearest inside fragment matters any more.
+            self.counts[pix] = (i - base + 1) as u8;
+            self.limits[pix] = key;
+        } else {
+            self.counts[pix] = n as u8;
+            if n == k {
+                self.limits[pix] = self.keys[base + k - 1];
+            }
+        }
     }
 }
 
@@ -250,7 +275,7 @@ fn rasterize_band<T: Real>(
 /// Branch-free and in fixed-width chunks on purpose: inside/outside and the nearest edge vary
 /// from pixel to pixel (mispredicted branches cost more than evaluating all three edge
 /// distances), and the fixed chunks let the compiler use SIMD lanes.
-#[inline]
+#[inline(always)]
 fn row_depths<T: Real>(
     f: &FaceSetup<T>,
     fr: &FaceRows<T>,
@@ -323,16 +348,13 @@ const LANES: usize = 4;
 
 /// Per-thread buffers reused across bands.
 pub(crate) struct Scratch<T: Real> {
-    /// Per pixel: packed (depth key, face id) entries; a max-heap once full.
+    /// Per pixel: packed (depth key, face id) entries, sorted front to back.
     lists: Vec<T::Packed>,
-    /// The distance and nearest edge of each list entry (moved along with it).
-    list_d: Vec<Hit<T>>,
     counts: Vec<u8>,
-    /// The farthest entry of a full list (the none-key while not full).
+    /// What a newcomer's key must order before: the farthest entry of a full list (or, with
+    /// `stop_at_opaque`, the inside entry that ends it); the none-key otherwise.
     limits: Vec<T::Packed>,
-    /// The nearest inside entry of each list (with `stop_at_opaque`).
-    opaque: Vec<T::Packed>,
-    /// The band's faces ordered by nearest corner depth.
+    /// All faces ordered by nearest corner depth (binning).
     order: Vec<(u64, u32)>,
     /// Candidate depths along one row of one face (+∞ for non-candidates).
     row_z: Vec<T>,
@@ -340,13 +362,6 @@ pub(crate) struct Scratch<T: Real> {
     row_d: Vec<T>,
     /// Edge codes along the same row (as floats, for the SIMD lanes).
     row_e: Vec<T>,
-}
-
-/// What a fragment carries besides its key: signed squared distance and edge code.
-#[derive(Clone, Copy, Debug)]
-struct Hit<T> {
-    d: T,
-    code: u8,
 }
 
 /// The row-independent terms of [`row_depths`] for one face, computed once per face and band.
@@ -392,10 +407,8 @@ impl<T: Real> Default for Scratch<T> {
     fn default() -> Self {
         Self {
             lists: Vec::new(),
-            list_d: Vec::new(),
             counts: Vec::new(),
             limits: Vec::new(),
-            opaque: Vec::new(),
             order: Vec::new(),
             row_z: Vec::new(),
             row_d: Vec::new(),
@@ -404,80 +417,81 @@ impl<T: Real> Default for Scratch<T> {
     }
 }
 
-/// The inclusive pixel columns of row `py` that can hold a candidate of face `f`: the
-/// intersection of the three half-planes "within `radius` of the edge's line, on the
-/// triangle's side" with the bbox, widened by one pixel against rounding (the exact test
-/// follows).
-#[inline]
-fn row_span<T: Real>(f: &FaceSetup<T>, py: T, width: usize) -> Option<(usize, usize)> {
-    let mut lo = f.bbox[0];
-    let mut hi = f.bbox[1].min(width as i32 - 1);
-    for i in 0..3 {
-        let m = f.span_m[i] * py;
-        let x = m + f.span_q[i];
-        if f.flat_edge[i] {
-            if x < T::ZERO {
-                return None;
-            }
-            continue;
-        }
-        // Rounding slack: 0.05 px plus the relative error of the bound (steep edges have
-        // huge slopes; their bounds then lose all tightness rather than a true candidate).
-        let slack = T::of(0.05) + T::of(1e-4) * (m.max_r(-m) + f.span_q[i].max_r(-f.span_q[i]));
-        if f.span_lower[i] {
-            // Columns j with centre j + 0.5 ≥ x − slack.
-            lo = lo.max((x - T::of(0.5) - slack).floor_i32() + 1);
-        } else {
-            // Columns j with centre j + 0.5 ≤ x + slack.
-            hi = hi.min((x + slack - T::of(0.5)).floor_i32());
-        }
-    }
-    let lo = lo.max(0);
-    (lo <= hi).then_some((lo as usize, hi as usize))
+/// The columns of each row of one face that can hold a candidate: the intersection of the
+/// three half-planes "within the blur radius of the edge's line, on the triangle's side"
+/// with the bbox, widened against rounding (the exact per-lane test follows). Each bound is
+/// linear in the row centre `py`; precomputed per face so a row costs two
+/// multiply-adds per edge and no branches.
+struct RowSpans<T> {
+    /// Per edge, `lo_m·py + lo_q` is a lower bound of the span's column centres (−∞-like
+    /// for edges that bound from above).
+    lo_m: [T; 3],
+    lo_q: [T; 3],
+    /// Likewise for upper bounds.
+    hi_m: [T; 3],
+    hi_q: [T; 3],
+    /// Edges with no x dependence: the row passes iff `flat_m·py + flat_q ≥ 0`.
+    flat: Option<[(T, T); 3]>,
+    /// The bbox columns, clamped to the image.
+    x_lo: i32,
+    x_hi: i32,
 }
 
-/// Adds a candidate to a list of capacity `list.len()`. While not full, entries are
-/// appended; when the list fills it becomes a max-heap, so the farthest entry is at the root
-/// and a nearer candidate replaces it in O(log K). `limit` mirrors the root once full. The
-/// caller has checked `key < limit`.
-#[inline]
-fn push<P: FragmentKey, T: Copy>(list: &mut [P], list_d: &mut [T], count: &mut u8, limit: &mut P, key: P, d: T) {
-    let n = *count as usize;
-    let k = list.len();
-    if n < k {
-        list[n] = key;
-        list_d[n] = d;
-        *count += 1;
-        if n + 1 == k {
-            for i in (0..k / 2).rev() {
-                sift_down(list, list_d, i);
+impl<T: Real> RowSpans<T> {
+    #[inline]
+    fn new(f: &FaceSetup<T>, width: usize) -> Self {
+        let far = T::of(1e9);
+        let mut r = Self {
+            lo_m: [T::ZERO; 3],
+            lo_q: [-far; 3],
+            hi_m: [T::ZERO; 3],
+            hi_q: [far; 3],
+            flat: None,
+            x_lo: f.bbox[0].max(0),
+            x_hi: f.bbox[1].min(width as i32 - 1),
+        };
+        // The bbox's farthest row centre bounds |py| (rows are non-negative).
+        let py_max = T::of(f64::from(f.bbox[3]) + 0.5);
+        for i in 0..3 {
+            let (m, q) = (f.span_m[i], f.span_q[i]);
+            if f.flat_edge[i] {
+                let mut flat = r.flat.unwrap_or([(T::ZERO, T::ONE); 3]);
+                flat[i] = (m, q);
+                r.flat = Some(flat);
+                continue;
             }
-            *limit = list[0];
+            // Rounding slack: 0.05 px plus the relative error of the bound (steep edges have
+            // huge slopes; their bounds then lose all tightness rather than a true candidate).
+            let slack = T::of(0.05) + T::of(1e-4) * (m.max_r(-m) * py_max + q.max_r(-q));
+            if f.span_lower[i] {
+                // Columns j with centre j + 0.5 ≥ x − slack: j ≥ x − 0.5 − slack.
+                r.lo_m[i] = m;
+                r.lo_q[i] = q - T::of(0.5) - slack;
+            } else {
+                // Columns j with centre j + 0.5 ≤ x + slack.
+                r.hi_m[i] = m;
+                r.hi_q[i] = q + slack - T::of(0.5);
+            }
         }
-        return;
+        r
     }
-    list[0] = key;
-    list_d[0] = d;
-    sift_down(list, list_d, 0);
-    *limit = list[0];
-}
 
-/// Restores the max-heap order below `i`, moving each entry's distance along with it.
-#[inline]
-fn sift_down<P: FragmentKey, T: Copy>(heap: &mut [P], heap_d: &mut [T], mut i: usize) {
-    let n = heap.len();
-    loop {
-        let l = 2 * i + 1;
-        if l >= n {
-            return;
+    /// The inclusive columns of row centre `py`, if any.
+    #[inline]
+    fn at(&self, py: T) -> Option<(usize, usize)> {
+        if let Some(flat) = &self.flat
+            && flat.iter().any(|&(m, q)| m * py + q < T::ZERO)
+        {
+            return None;
         }
-        let r = l + 1;
-        let c = if r < n && heap[r] > heap[l] { r } else { l };
-        if heap[c] <= heap[i] {
-            return;
-        }
-        heap.swap(i, c);
-        heap_d.swap(i, c);
-        i = c;
+        let lo_f = (self.lo_m[0] * py + self.lo_q[0])
+            .max_r(self.lo_m[1] * py + self.lo_q[1])
+            .max_r(self.lo_m[2] * py + self.lo_q[2]);
+        let hi_f = (self.hi_m[0] * py + self.hi_q[0])
+            .min_r(self.hi_m[1] * py + self.hi_q[1])
+            .min_r(self.hi_m[2] * py + self.hi_q[2]);
+        let lo = self.x_lo.max(lo_f.floor_i32() + 1);
+        let hi = self.x_hi.min(hi_f.floor_i32());
+        (lo <= hi).then_some((lo as usize, hi as usize))
     }
 }
