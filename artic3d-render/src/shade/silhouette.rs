@@ -70,28 +70,44 @@ impl SilhouetteOp {
         let mut out = vec![T::ZERO; fr.batch * h * w];
         for_each_band(&mut out, h, w, 1, |b, y0, rows| {
             let setups = &setups[b];
-            for (i, o) in rows.iter_mut().enumerate() {
-                let (row, col) = (y0 + i / w, i % w);
-                let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
-                let base = ((b * h + row) * w + col) * k;
-                let mut prod = T::ONE;
-                for (kk, &id) in fr.ids[base..base + k].iter().enumerate() {
-                    // Once the product is exactly 0 the remaining factors cannot change it.
-                    if id == EMPTY || prod == T::ZERO {
-                        break;
+            for (r, out_row) in rows.chunks_exact_mut(w).enumerate() {
+                let row = y0 + r;
+                let py = T::of(row as f64 + 0.5);
+                let first = (b * h + row) * w * k;
+                let ids = fr.ids[first..first + w * k].chunks_exact(k);
+                for (col, (o, ids)) in out_row.iter_mut().zip(ids).enumerate() {
+                    // Empty pixels (most of the image) stay 0.
+                    if ids[0] == EMPTY {
+                        continue;
                     }
-                    // The rasterizer's signed distance when it saw these vertices.
-                    let dist = match dists {
-                        Some(d) => d[base + kk],
-                        None => {
-                            let Some(f) = setups[id as usize].as_ref() else { continue };
-                            let (inside, d2) = inside_and_d2(f, px, py);
-                            if inside { -d2 } else { d2 }
+                    let mut prod = T::ONE;
+                    match dists {
+                        // The rasterizer's signed distances when it saw these vertices.
+                        Some(d) => {
+                            let base = first + col * k;
+                            for (&id, &dist) in ids.iter().zip(&d[base..base + k]) {
+                                // Once the product is exactly 0 the remaining factors cannot
+                                // change it.
+                                if id == EMPTY || prod == T::ZERO {
+                                    break;
+                                }
+                                prod *= one_minus_p(dist * inv_sigma);
+                            }
                         }
-                    };
-                    prod *= one_minus_p(dist * inv_sigma);
+                        None => {
+                            let px = T::of(col as f64 + 0.5);
+                            for &id in ids {
+                                if id == EMPTY || prod == T::ZERO {
+                                    break;
+                                }
+                                let Some(f) = setups[id as usize].as_ref() else { continue };
+                                let (inside, d2) = inside_and_d2(f, px, py);
+                                prod *= one_minus_p(if inside { -d2 } else { d2 } * inv_sigma);
+                            }
+                        }
+                    }
+                    *o = T::ONE - prod;
                 }
-                *o = T::ONE - prod;
             }
         });
         out
@@ -111,16 +127,18 @@ impl SilhouetteOp {
             let setups = &setups[b];
             let mut layer = Vec::with_capacity(k);
             for row in rows {
-                for col in 0..w {
-                    let g = grad[(b * h + row) * w + col];
-                    if g == T::ZERO {
+                let py = T::of(row as f64 + 0.5);
+                let first = (b * h + row) * w;
+                let ids_row = fr.ids[first * k..(first + w) * k].chunks_exact(k);
+                for (col, (&g, ids)) in grad[first..first + w].iter().zip(ids_row).enumerate() {
+                    if ids[0] == EMPTY || g == T::ZERO {
                         continue;
                     }
-                    let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
-                    let base = ((b * h + row) * w + col) * k;
+                    let px = T::of(col as f64 + 0.5);
+                    let base = (first + col) * k;
                     layer.clear();
                     let mut prod = T::ONE;
-                    for (kk, &id) in fr.ids[base..base + k].iter().enumerate() {
+                    for (kk, &id) in ids.iter().enumerate() {
                         if id == EMPTY {
                             break;
                         }
@@ -151,15 +169,16 @@ impl SilhouetteOp {
                     if prod == T::ZERO {
                         continue;
                     }
+                    // dα/d dist = −p (1 − α) / σ; d dist / d d² = ∓1.
+                    let common = -g * prod * inv_sigma;
                     for &(id, inside, edge, t, q, p) in &layer {
-                        // dα/d dist = −p (1 − α) / σ; d dist / d d² = ∓1.
-                        let sign = if inside { -T::ONE } else { T::ONE };
-                        let scale = -g * p * prod * inv_sigma * sign;
+                        let scale = if inside { -common * p } else { common * p };
                         let mut corner = [[T::ZERO; 2]; 3];
                         add_d2_grad(edge, t, q, px, py, scale, &mut corner);
                         for (c, &vi) in corner.iter().zip(&faces[id as usize]) {
-                            acc[vi as usize * 3] += c[0];
-                            acc[vi as usize * 3 + 1] += c[1];
+                            let a = &mut acc[vi as usize * 3..vi as usize * 3 + 2];
+                            a[0] += c[0];
+                            a[1] += c[1];
                         }
                     }
                 }
