@@ -56,23 +56,47 @@ pub(crate) struct Bins {
     pub faces: Vec<(u64, u32)>,
 }
 
-/// Bins the faces into row bands. The faces are sorted by nearest depth once, then
-/// distributed in that order, so every band's list comes out sorted.
-pub(crate) fn bin_faces<T: Real>(setups: &[Option<FaceSetup<T>>], height: usize, order: &mut Vec<(u64, u32)>) -> Bins {
+/// Bins the faces into row bands, nearest first within each band.
+///
+/// "Nearest first" only needs to be approximate: the K-lists come out exactly the same in
+/// any face order (they keep the K nearest by depth, then face id), only the work depends on
+/// it (near faces fill the lists early, and farther ones are rejected cheaply). So the faces
+/// are ordered by a counting sort of their nearest depth into [`DEPTH_BUCKETS`] buckets
+/// (face order within a bucket): linear time, sequential memory access.
+pub(crate) fn bin_faces<T: Real>(setups: &[Option<FaceSetup<T>>], height: usize, order: &mut Vec<Binned>) -> Bins {
     let bands = height.div_ceil(BAND_ROWS);
+    // One pass over the setups: each face's depth key, id and band range.
     order.clear();
-    order.extend(
-        setups.iter().enumerate().filter_map(|(id, s)| s.as_ref().map(|f| ((f.zmin + T::ZERO).order_key(), id as u32))),
-    );
-    // Keys are unique pairs (they hold the face id), so the order is total.
-    order.par_sort_unstable();
+    order.extend(setups.iter().enumerate().filter_map(|(id, s)| {
+        s.as_ref().map(|f| Binned {
+            key: (f.zmin + T::ZERO).order_key(),
+            zmin: f.zmin.f64(),
+            id: id as u32,
+            bands: [(f.bbox[2] as usize / BAND_ROWS) as u32, (f.bbox[3] as usize / BAND_ROWS) as u32],
+        })
+    }));
+    let (lo, hi) =
+        order.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), e| (lo.min(e.zmin), hi.max(e.zmin)));
+    let scale = if hi > lo { (DEPTH_BUCKETS - 1) as f64 / (hi - lo) } else { 0.0 };
+    // Finite depths (checked on input), so the bucket is in range.
+    let bucket = |e: &Binned| (((e.zmin - lo) * scale) as usize).min(DEPTH_BUCKETS - 1);
+    let mut starts = vec![0usize; DEPTH_BUCKETS + 1];
+    for e in order.iter() {
+        starts[bucket(e) + 1] += 1;
+    }
+    for i in 1..=DEPTH_BUCKETS {
+        starts[i] += starts[i - 1];
+    }
+    let mut sorted = vec![0u32; order.len()];
+    for (i, e) in order.iter().enumerate() {
+        let b = bucket(e);
+        sorted[starts[b]] = i as u32;
+        starts[b] += 1;
+    }
     let mut counts = vec![0usize; bands + 1];
-    // (`order` holds set-up faces only; a missing one would get no band.)
-    let band_range =
-        |id: u32| setups[id as usize].as_ref().map(|f| f.bbox[2] as usize / BAND_ROWS..=f.bbox[3] as usize / BAND_ROWS);
-    for &(_, id) in order.iter() {
-        for band in band_range(id).into_iter().flatten() {
-            counts[band + 1] += 1;
+    for e in order.iter() {
+        for band in e.bands[0]..=e.bands[1] {
+            counts[band as usize + 1] += 1;
         }
     }
     for i in 1..=bands {
@@ -80,13 +104,27 @@ pub(crate) fn bin_faces<T: Real>(setups: &[Option<FaceSetup<T>>], height: usize,
     }
     let mut fill = counts.clone();
     let mut faces = vec![(0u64, 0u32); counts[bands]];
-    for &entry in order.iter() {
-        for band in band_range(entry.1).into_iter().flatten() {
-            faces[fill[band]] = entry;
-            fill[band] += 1;
+    for &i in &sorted {
+        let e = &order[i as usize];
+        for band in e.bands[0]..=e.bands[1] {
+            faces[fill[band as usize]] = (e.key, e.id);
+            fill[band as usize] += 1;
         }
     }
     Bins { offsets: counts, faces }
+}
+
+/// Depth buckets of the face order ([`bin_faces`]).
+const DEPTH_BUCKETS: usize = 4096;
+
+/// A face on its way into the bins: its nearest corner's depth (as a key and as a number),
+/// id and band range.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Binned {
+    key: u64,
+    zmin: f64,
+    id: u32,
+    bands: [u32; 2],
 }
 
 /// Per-fragment outputs of one mesh besides the ids, in the ids' `[H, W, K]` layout.
@@ -176,7 +214,7 @@ fn rasterize_band<T: Real>(
         // cheaper than the span computation (2–3 % of the rasterizer at 20k faces).
         let narrow = f.bbox[1] - f.bbox[0] < LANES as i32;
         let spans = (!narrow).then(|| RowSpans::new(f, p.width));
-        for y in ya..=yb {
+        for y in ya..yb + 1 {
             let py = T::of(y as f64 + 0.5);
             let span = match &spans {
                 Some(spans) => spans.at(py),
@@ -187,22 +225,24 @@ fn rasterize_band<T: Real>(
             let n = xb - xa + 1;
             // Skip rows where every pixel's list is full of nearer fragments.
             let nearest = T::Packed::pack(zmin_key, 0);
-            if lists.limits[row + xa..=row + xb].iter().all(|l| *l < nearest) {
+            if lists.limits[row + xa..row + xb + 1].iter().all(|l| *l < nearest) {
                 continue;
             }
             let lanes = n.div_ceil(LANES) * LANES;
             let row_out = RowOut { z: &mut row_z[..lanes], d: &mut row_d[..lanes], code: &mut row_e[..lanes] };
             row_depths(f, &face_rows, T::of(xa as f64 + 0.5), py, blur, p.perspective, row_out);
             for (j, ((&z, &d), &code)) in row_z[..n].iter().zip(&row_d[..n]).zip(&row_e[..n]).enumerate() {
-                // +∞ marks non-candidates.
-                if !(z < T::of(f64::INFINITY)) {
-                    continue;
-                }
                 let pix = row + xa + j;
-                // `+ 0` turns a −0.0 into +0.0, whose key orders correctly. A full list whose
-                // farthest entry orders before the candidate (depth, then face id) cannot
-                // take it.
-                let key = T::Packed::pack((z + T::ZERO).order_key(), id);
+                // `+ 0` turns a −0.0 into +0.0, whose key orders correctly; +∞ marks
+                // non-candidates, which get the none-key (a select, not a branch: which
+                // lanes are candidates is unpredictable).
+                let key = if z < T::of(f64::INFINITY) {
+                    T::Packed::pack((z + T::ZERO).order_key(), id)
+                } else {
+                    T::Packed::none_with(id)
+                };
+                // Non-candidates carry the none-key; a full list whose farthest entry orders
+                // before the candidate (depth, then face id) cannot take it.
                 if key < lists.limits[pix] {
                     lists.insert(pix, key, d, code.f64() as u8, p.stop_at_opaque);
                 }
@@ -355,7 +395,7 @@ pub(crate) struct Scratch<T: Real> {
     /// `stop_at_opaque`, the inside entry that ends it); the none-key otherwise.
     limits: Vec<T::Packed>,
     /// All faces ordered by nearest corner depth (binning).
-    order: Vec<(u64, u32)>,
+    order: Vec<Binned>,
     /// Candidate depths along one row of one face (+∞ for non-candidates).
     row_z: Vec<T>,
     /// Signed squared distances along the same row.

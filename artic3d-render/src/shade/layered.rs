@@ -116,21 +116,24 @@ fn occupancy_outside<T: Real>(d2: T, inv_sigma: T) -> T {
     (-d2 * inv_sigma).exp()
 }
 
-/// Channel `ch` of the attributes (`[V, C]`) of triangle `tri` at clipped barycentrics `bc`.
-#[inline]
-fn interpolate<T: Real>(tri: &[u32; 3], bc: &[T; 3], colors: &[T], c: usize, ch: usize) -> T {
-    let mut v = T::ZERO;
-    for (j, &vi) in tri.iter().enumerate() {
-        v += bc[j] * colors[vi as usize * c + ch];
-    }
-    v
+/// The attributes (`[V, C]`, `c` channels) of the three corners of triangle `tri`.
+#[inline(always)]
+fn corners<'a, T: Real>(tri: &[u32; 3], colors: &'a [T], c: usize) -> [&'a [T]; 3] {
+    tri.map(|vi| &colors[vi as usize * c..(vi as usize + 1) * c])
+}
+
+/// Channel `ch` of the attributes at clipped barycentrics `bc`, from the triangle's
+/// [`corners`].
+#[inline(always)]
+fn interpolate<T: Real>(corners: &[&[T]; 3], bc: &[T; 3], ch: usize) -> T {
+    bc[0] * corners[0][ch] + bc[1] * corners[1][ch] + bc[2] * corners[2][ch]
 }
 
 impl LayeredOp {
     /// Collects the visible layers of a pixel (stopping after the first opaque one) and their
     /// colours into `cols` (`layers × C`). Returns the final transmittance.
     #[allow(clippy::too_many_arguments)]
-    fn layers<T: Real>(
+    fn layers<T: Real, const C: usize>(
         &self,
         setups: &[Option<FaceSetup<T>>],
         ids: &[u32],
@@ -142,7 +145,7 @@ impl LayeredOp {
         cols: &mut Vec<T>,
     ) -> T {
         let faces = self.frags.faces.indices();
-        let c = self.channels;
+        let c = self.channels_for::<C>();
         let inv_sigma = T::of(1.0 / self.sigma_px);
         out.clear();
         cols.clear();
@@ -158,9 +161,9 @@ impl LayeredOp {
                 None => sample(f, px, py),
             };
             let alpha = occupancy(&smp, inv_sigma);
-            let tri = &faces[id as usize];
+            let a = corners(&faces[id as usize], colors, c);
             for ch in 0..c {
-                cols.push(interpolate(tri, &smp.bc, colors, c, ch));
+                cols.push(interpolate(&a, &smp.bc, ch));
             }
             out.push(Layer { id, smp, alpha, trans });
             trans *= T::ONE - alpha;
@@ -171,10 +174,26 @@ impl LayeredOp {
         trans
     }
 
+    /// The channel count: `C` when the caller specialised for it (the channel loops then
+    /// unroll), else the runtime count (`C = 0`).
+    #[inline(always)]
+    fn channels_for<const C: usize>(&self) -> usize {
+        if C > 0 { C } else { self.channels }
+    }
+
     fn forward<T: Cached>(&self, verts: &[T], colors: &[T]) -> Vec<T> {
+        match self.channels {
+            1 => self.forward_c::<T, 1>(verts, colors),
+            3 => self.forward_c::<T, 3>(verts, colors),
+            4 => self.forward_c::<T, 4>(verts, colors),
+            _ => self.forward_c::<T, 0>(verts, colors),
+        }
+    }
+
+    fn forward_c<T: Cached, const C: usize>(&self, verts: &[T], colors: &[T]) -> Vec<T> {
         let fr = &self.frags;
         let s = fr.settings;
-        let (h, w, k, c) = (s.height, s.width, s.faces_per_pixel, self.channels);
+        let (h, w, k, c) = (s.height, s.width, s.faces_per_pixel, self.channels_for::<C>());
         let nv = fr.faces.num_vertices();
         let all = fr.all_setups(verts);
         let setups = &all.setups;
@@ -185,44 +204,55 @@ impl LayeredOp {
         for_each_band(&mut out, h, w, c + 1, |b, y0, rows| {
             let colors = &colors[b * nv * c..(b + 1) * nv * c];
             let setups = &setups[b];
-            for (i, o) in rows.chunks_exact_mut(c + 1).enumerate() {
-                let (row, col) = (y0 + i / w, i % w);
-                let base = ((b * h + row) * w + col) * k;
-                let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
-                // Composite front to back on the fly (the backward pass re-collects the
-                // layers it needs).
-                let mut trans = T::ONE;
-                for (kk, &id) in fr.ids[base..base + k].iter().enumerate() {
-                    if id == EMPTY {
-                        break;
+            let background: Vec<T> = self.background[b * c..(b + 1) * c].iter().map(|&x| T::of(x)).collect();
+            for (r, out_row) in rows.chunks_exact_mut(w * (c + 1)).enumerate() {
+                let row = y0 + r;
+                let py = T::of(row as f64 + 0.5);
+                let first = (b * h + row) * w * k;
+                let ids_row = fr.ids[first..first + w * k].chunks_exact(k);
+                for (col, (o, ids)) in out_row.chunks_exact_mut(c + 1).zip(ids_row).enumerate() {
+                    // Empty pixels: the background, alpha 0.
+                    if ids[0] == EMPTY {
+                        o[..c].copy_from_slice(&background);
+                        continue;
                     }
-                    let Some(f) = setups[id as usize].as_ref() else { continue };
-                    // With the rasterizer's signed distance only the barycentrics are left to
-                    // compute (no nearest-edge search).
-                    let (bc, alpha) = match dists {
-                        Some(d) => {
-                            let bc = clipped_barycentric(barycentric(f, px, py));
-                            (bc, occupancy_signed(d[base + kk], inv_sigma))
+                    let base = first + col * k;
+                    let px = T::of(col as f64 + 0.5);
+                    // Composite front to back on the fly (the backward pass re-collects the
+                    // layers it needs).
+                    let mut trans = T::ONE;
+                    for (kk, &id) in ids.iter().enumerate() {
+                        if id == EMPTY {
+                            break;
                         }
-                        None => {
-                            let smp = sample(f, px, py);
-                            (smp.bc, occupancy(&smp, inv_sigma))
+                        let Some(f) = setups[id as usize].as_ref() else { continue };
+                        // With the rasterizer's signed distance only the barycentrics are left
+                        // to compute (no nearest-edge search).
+                        let (bc, alpha) = match dists {
+                            Some(d) => {
+                                let bc = clipped_barycentric(barycentric(f, px, py));
+                                (bc, occupancy_signed(d[base + kk], inv_sigma))
+                            }
+                            None => {
+                                let smp = sample(f, px, py);
+                                (smp.bc, occupancy(&smp, inv_sigma))
+                            }
+                        };
+                        let wgt = trans * alpha;
+                        let a = corners(&faces[id as usize], colors, c);
+                        for ch in 0..c {
+                            o[ch] += wgt * interpolate(&a, &bc, ch);
                         }
-                    };
-                    let wgt = trans * alpha;
-                    let tri = &faces[id as usize];
+                        trans *= T::ONE - alpha;
+                        if trans == T::ZERO {
+                            break;
+                        }
+                    }
                     for ch in 0..c {
-                        o[ch] += wgt * interpolate(tri, &bc, colors, c, ch);
+                        o[ch] += trans * background[ch];
                     }
-                    trans *= T::ONE - alpha;
-                    if trans == T::ZERO {
-                        break;
-                    }
+                    o[c] = T::ONE - trans;
                 }
-                for ch in 0..c {
-                    o[ch] += trans * T::of(self.background[b * c + ch]);
-                }
-                o[c] = T::ONE - trans;
             }
         });
         out
@@ -230,9 +260,18 @@ impl LayeredOp {
 
     /// Returns `[B, V, 3 + C]`-shaped gradients: positions (x, y, z = 0) then colours.
     fn backward<T: Cached>(&self, verts: &[T], colors: &[T], grad: &[T]) -> Vec<T> {
+        match self.channels {
+            1 => self.backward_c::<T, 1>(verts, colors, grad),
+            3 => self.backward_c::<T, 3>(verts, colors, grad),
+            4 => self.backward_c::<T, 4>(verts, colors, grad),
+            _ => self.backward_c::<T, 0>(verts, colors, grad),
+        }
+    }
+
+    fn backward_c<T: Cached, const C: usize>(&self, verts: &[T], colors: &[T], grad: &[T]) -> Vec<T> {
         let fr = &self.frags;
         let s = fr.settings;
-        let (h, w, k, c) = (s.height, s.width, s.faces_per_pixel, self.channels);
+        let (h, w, k, c) = (s.height, s.width, s.faces_per_pixel, self.channels_for::<C>());
         let nv = fr.faces.num_vertices();
         let faces = fr.faces.indices();
         let inv_sigma = T::of(1.0 / self.sigma_px);
@@ -246,6 +285,8 @@ impl LayeredOp {
             let mut layers = Vec::with_capacity(k);
             let mut cols = Vec::with_capacity(k * c);
             let mut behind = vec![T::ZERO; c];
+            // The upstream colour gradient weighted by the layer's visibility.
+            let mut wg = vec![T::ZERO; c];
             let mut g_bc = [T::ZERO; 3];
             for row in rows {
                 for col in 0..w {
@@ -259,7 +300,16 @@ impl LayeredOp {
                     }
                     let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
                     let pix_hits = hits.map(|(d, e)| (&d[base..base + k], &e[base..base + k]));
-                    self.layers(setups, &fr.ids[base..base + k], pix_hits, colors, px, py, &mut layers, &mut cols);
+                    self.layers::<T, C>(
+                        setups,
+                        &fr.ids[base..base + k],
+                        pix_hits,
+                        colors,
+                        px,
+                        py,
+                        &mut layers,
+                        &mut cols,
+                    );
                     // Back-to-front sweep: `behind` = colour seen behind layer l, `rest` = its
                     // transmittance.
                     for ch in 0..c {
@@ -293,12 +343,16 @@ impl LayeredOp {
                         for j in 0..3 {
                             g_bc[j] = T::ZERO;
                         }
+                        for ch in 0..c {
+                            wg[ch] = wgt * g[ch];
+                        }
                         for (j, &vi) in tri.iter().enumerate() {
                             let a = &colors[vi as usize * c..(vi as usize + 1) * c];
                             let dst = &mut acc_col[vi as usize * c..(vi as usize + 1) * c];
+                            let bj = layer.smp.bc[j];
                             for ch in 0..c {
-                                dst[ch] += wgt * layer.smp.bc[j] * g[ch];
-                                g_bc[j] += wgt * g[ch] * a[ch];
+                                dst[ch] += bj * wg[ch];
+                                g_bc[j] += wg[ch] * a[ch];
                             }
                         }
                         if let Some(f) = setups[layer.id as usize].as_ref() {
