@@ -133,6 +133,8 @@ pub(crate) struct HitsOut<'a, T> {
     pub dists: &'a mut [T],
     /// Edge code ([`decode_edge`]) of the boundary point nearest to the pixel centre.
     pub edges: &'a mut [u8],
+    /// `[H, W]`: the number of fragments of each pixel (every entry is written).
+    pub counts: &'a mut [u8],
 }
 
 /// The nearest edge `e` (from corner e to corner e + 1) and the inside flag of a fragment,
@@ -160,15 +162,16 @@ pub(crate) fn rasterize_mesh<T: Cached>(
         .par_chunks_mut(band_len)
         .zip(hits.dists.par_chunks_mut(band_len))
         .zip(hits.edges.par_chunks_mut(band_len))
+        .zip(hits.counts.par_chunks_mut(BAND_ROWS * p.width))
         .enumerate();
     // Scratch from the pool: its K-lists are already mapped (no page faults per call).
     bands.for_each_init(
         || T::scratch_pool().take(Scratch::default),
-        |scratch, (band, ((ids, dists), edges))| {
+        |scratch, (band, (((ids, dists), edges), counts))| {
             // Nearest faces first: their fragments fill the K-lists early, and farther faces are
             // then rejected per row before any per-pixel work.
             let list = &bins.faces[bins.offsets[band]..bins.offsets[band + 1]];
-            rasterize_band(setups, list, band * BAND_ROWS, p, ids, HitsOut { dists, edges }, scratch);
+            rasterize_band(setups, list, band * BAND_ROWS, p, ids, HitsOut { dists, edges, counts }, scratch);
         },
     );
 }
@@ -191,8 +194,6 @@ fn rasterize_band<T: Real>(
     // Faces arrive nearest first, so a new fragment mostly lands at the back: insertion
     // costs little, and no sort is left for the end. Entries past `counts` are stale.
     scratch.lists.resize(ids.len(), T::Packed::NONE);
-    scratch.counts.clear();
-    scratch.counts.resize(rows * p.width, 0);
     scratch.limits.clear();
     // NONE orders before every non-candidate (NONE | id, id > 0) and after every real
     // candidate.
@@ -200,8 +201,9 @@ fn rasterize_band<T: Real>(
     scratch.row_z.resize(p.width + LANES, T::ZERO);
     scratch.row_d.resize(p.width + LANES, T::ZERO);
     scratch.row_e.resize(p.width + LANES, T::ZERO);
-    let Scratch { lists: keys, counts, limits, row_z, row_d, row_e, .. } = scratch;
-    let HitsOut { dists, edges } = hits;
+    let Scratch { lists: keys, limits, row_z, row_d, row_e, .. } = scratch;
+    let HitsOut { dists, edges, counts } = hits;
+    counts.fill(0);
     let mut lists = BandLists { k, keys, dists, edges, counts, limits };
     let blur = T::of(p.blur_px);
     let y_end = y_start + rows - 1;
@@ -390,7 +392,6 @@ const LANES: usize = 4;
 pub(crate) struct Scratch<T: Real> {
     /// Per pixel: packed (depth key, face id) entries, sorted front to back.
     lists: Vec<T::Packed>,
-    counts: Vec<u8>,
     /// What a newcomer's key must order before: the farthest entry of a full list (or, with
     /// `stop_at_opaque`, the inside entry that ends it); the none-key otherwise.
     limits: Vec<T::Packed>,
@@ -447,7 +448,6 @@ impl<T: Real> Default for Scratch<T> {
     fn default() -> Self {
         Self {
             lists: Vec::new(),
-            counts: Vec::new(),
             limits: Vec::new(),
             order: Vec::new(),
             row_z: Vec::new(),

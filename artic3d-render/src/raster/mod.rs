@@ -33,6 +33,8 @@ use kernel::{EMPTY, HitsOut, PixelParams, Scratch, rasterize_mesh, setup_faces};
 #[derive(Clone, Debug)]
 pub struct Fragments {
     pub(crate) ids: Arc<Recycled<u32>>,
+    /// `[B, H, W]`: each pixel's number of fragments (its ids past that are `EMPTY`).
+    pub(crate) counts: Arc<Recycled<u8>>,
     pub(crate) faces: Faces,
     pub(crate) settings: RasterSettings,
     pub(crate) batch: usize,
@@ -88,6 +90,8 @@ pub(crate) enum SetupCache {
 static IDS: Pool<u32> = Pool::new();
 /// Released edge-code buffers.
 static EDGES: Pool<u8> = Pool::new();
+/// Released per-pixel fragment-count buffers.
+static COUNTS: Pool<u8> = Pool::new();
 
 /// Frees the buffers the renderer keeps for reuse.
 ///
@@ -103,6 +107,7 @@ static EDGES: Pool<u8> = Pool::new();
 pub fn release_buffers() {
     IDS.clear();
     EDGES.clear();
+    COUNTS.clear();
     f32::setup_pool().clear();
     f32::value_pool().clear();
     f32::dist_pool().clear();
@@ -208,7 +213,13 @@ impl Fragments {
 
     /// Number of non-empty fragment slots.
     pub fn num_fragments(&self) -> usize {
-        self.ids.iter().filter(|&&i| i != EMPTY).count()
+        self.counts.iter().map(|&n| usize::from(n)).sum()
+    }
+
+    /// `[B, H, W]` row-major: each pixel's number of fragments (its first that many ids are
+    /// set, the rest `EMPTY`).
+    pub(crate) fn counts(&self) -> &[u8] {
+        &self.counts
     }
 
     /// `[B, H, W, K]` i64 tensor of face ids, −1 where empty (pytorch3d's `pix_to_face`, but
@@ -359,11 +370,16 @@ fn rasterize_t<T: Cached>(
         .collect();
     let mut dists = T::dist_pool().take(batch * per_image, T::ZERO);
     let mut edges = EDGES.take(batch * per_image, 0);
+    let pixels = s.width * s.height;
+    let mut counts = COUNTS.take(batch * pixels, 0);
     ids.par_chunks_mut(per_image)
         .zip(dists.par_chunks_mut(per_image))
         .zip(edges.par_chunks_mut(per_image))
+        .zip(counts.par_chunks_mut(pixels))
         .zip(&setups)
-        .for_each(|(((out, dists), edges), setups)| rasterize_mesh(setups, params, out, HitsOut { dists, edges }));
+        .for_each(|((((out, dists), edges), counts), setups)| {
+            rasterize_mesh(setups, params, out, HitsOut { dists, edges, counts })
+        });
     let cache = T::wrap(Cache { verts, setups, hits: Some(Hits { dists, edges }) });
-    Ok(Fragments { ids: Arc::new(ids), faces: faces.clone(), settings: s, batch, cache })
+    Ok(Fragments { ids: Arc::new(ids), counts: Arc::new(counts), faces: faces.clone(), settings: s, batch, cache })
 }

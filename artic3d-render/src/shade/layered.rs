@@ -11,7 +11,6 @@ use crate::raster::geometry::{
     FaceSetup, Sample, add_bary_grad, add_d2_grad, barycentric, clipped_barycentric, sample, sample_on_edge,
 };
 use crate::raster::input::{check_finite, check_vertex_shape, float_dtype, to_vec};
-use crate::raster::kernel::EMPTY;
 use crate::raster::{Cached, Fragments};
 use crate::real::Real;
 
@@ -151,9 +150,6 @@ impl LayeredOp {
         cols.clear();
         let mut trans = T::ONE;
         for (kk, &id) in ids.iter().enumerate() {
-            if id == EMPTY {
-                break;
-            }
             let Some(f) = setups[id as usize].as_ref() else { continue };
             let smp = match hits {
                 // The rasterizer's distance and nearest edge: no nearest-edge search.
@@ -210,21 +206,21 @@ impl LayeredOp {
                 let py = T::of(row as f64 + 0.5);
                 let first = (b * h + row) * w * k;
                 let ids_row = fr.ids[first..first + w * k].chunks_exact(k);
-                for (col, (o, ids)) in out_row.chunks_exact_mut(c + 1).zip(ids_row).enumerate() {
-                    // Empty pixels: the background, alpha 0.
-                    if ids[0] == EMPTY {
+                let counts = &fr.counts()[(b * h + row) * w..(b * h + row + 1) * w];
+                for (col, ((o, ids), &n)) in out_row.chunks_exact_mut(c + 1).zip(ids_row).zip(counts).enumerate() {
+                    // Empty pixels: the background, alpha 0 (the per-pixel counts, a small
+                    // array, spare reading their ids).
+                    if n == 0 {
                         o[..c].copy_from_slice(&background);
                         continue;
                     }
+                    let ids = &ids[..usize::from(n)];
                     let base = first + col * k;
                     let px = T::of(col as f64 + 0.5);
                     // Composite front to back on the fly (the backward pass re-collects the
                     // layers it needs).
                     let mut trans = T::ONE;
                     for (kk, &id) in ids.iter().enumerate() {
-                        if id == EMPTY {
-                            break;
-                        }
                         let Some(f) = setups[id as usize].as_ref() else { continue };
                         // With the rasterizer's signed distance only the barycentrics are left
                         // to compute (no nearest-edge search).
@@ -293,16 +289,17 @@ impl LayeredOp {
                     let pix = (b * h + row) * w + col;
                     let g = &grad[pix * (c + 1)..(pix + 1) * (c + 1)];
                     let base = pix * k;
+                    let n = usize::from(fr.counts()[pix]);
                     // No fragments (the background alone) or no upstream gradient: nothing to
                     // pass back.
-                    if fr.ids[base] == EMPTY || g.iter().all(|&x| x == T::ZERO) {
+                    if n == 0 || g.iter().all(|&x| x == T::ZERO) {
                         continue;
                     }
                     let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
-                    let pix_hits = hits.map(|(d, e)| (&d[base..base + k], &e[base..base + k]));
+                    let pix_hits = hits.map(|(d, e)| (&d[base..base + n], &e[base..base + n]));
                     self.layers::<T, C>(
                         setups,
-                        &fr.ids[base..base + k],
+                        &fr.ids[base..base + n],
                         pix_hits,
                         colors,
                         px,

@@ -7,7 +7,7 @@ use super::driver::{accumulate, for_each_band, storage_slice, with_values};
 use crate::error::{RenderError, Result};
 use crate::raster::geometry::{add_d2_grad, edge_hit, inside_and_d2, segment};
 use crate::raster::input::{check_vertex_shape, float_dtype};
-use crate::raster::kernel::{EMPTY, decode_edge};
+use crate::raster::kernel::decode_edge;
 use crate::raster::{Cached, Fragments};
 use crate::real::Real;
 
@@ -75,20 +75,23 @@ impl SilhouetteOp {
                 let py = T::of(row as f64 + 0.5);
                 let first = (b * h + row) * w * k;
                 let ids = fr.ids[first..first + w * k].chunks_exact(k);
-                for (col, (o, ids)) in out_row.iter_mut().zip(ids).enumerate() {
-                    // Empty pixels (most of the image) stay 0.
-                    if ids[0] == EMPTY {
+                let counts = &fr.counts()[(b * h + row) * w..(b * h + row + 1) * w];
+                for (col, ((o, ids), &n)) in out_row.iter_mut().zip(ids).zip(counts).enumerate() {
+                    // Empty pixels (most of the image) stay 0; the per-pixel counts (a small
+                    // array) spare reading their ids.
+                    if n == 0 {
                         continue;
                     }
+                    let ids = &ids[..usize::from(n)];
                     let mut prod = T::ONE;
                     match dists {
                         // The rasterizer's signed distances when it saw these vertices.
                         Some(d) => {
                             let base = first + col * k;
-                            for (&id, &dist) in ids.iter().zip(&d[base..base + k]) {
+                            for &dist in &d[base..base + ids.len()] {
                                 // Once the product is exactly 0 the remaining factors cannot
                                 // change it.
-                                if id == EMPTY || prod == T::ZERO {
+                                if prod == T::ZERO {
                                     break;
                                 }
                                 prod *= one_minus_p(dist * inv_sigma);
@@ -97,7 +100,7 @@ impl SilhouetteOp {
                         None => {
                             let px = T::of(col as f64 + 0.5);
                             for &id in ids {
-                                if id == EMPTY || prod == T::ZERO {
+                                if prod == T::ZERO {
                                     break;
                                 }
                                 let Some(f) = setups[id as usize].as_ref() else { continue };
@@ -130,18 +133,17 @@ impl SilhouetteOp {
                 let py = T::of(row as f64 + 0.5);
                 let first = (b * h + row) * w;
                 let ids_row = fr.ids[first * k..(first + w) * k].chunks_exact(k);
-                for (col, (&g, ids)) in grad[first..first + w].iter().zip(ids_row).enumerate() {
-                    if ids[0] == EMPTY || g == T::ZERO {
+                let counts = &fr.counts()[first..first + w];
+                for (col, ((&g, ids), &n)) in grad[first..first + w].iter().zip(ids_row).zip(counts).enumerate() {
+                    if n == 0 || g == T::ZERO {
                         continue;
                     }
+                    let ids = &ids[..usize::from(n)];
                     let px = T::of(col as f64 + 0.5);
                     let base = (first + col) * k;
                     layer.clear();
                     let mut prod = T::ONE;
                     for (kk, &id) in ids.iter().enumerate() {
-                        if id == EMPTY {
-                            break;
-                        }
                         let Some(f) = setups[id as usize].as_ref() else { continue };
                         // The rasterizer's distance and nearest edge when it saw these
                         // vertices (one segment left to evaluate), else the full search.
