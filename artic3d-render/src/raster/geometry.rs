@@ -194,15 +194,19 @@ pub(crate) fn sample<T: Real>(f: &FaceSetup<T>, px: T, py: T) -> Sample<T> {
 }
 
 /// [`sample`] when the rasterizer already found the fragment's signed squared distance `dist`
-/// and its edge code (`kernel::decode_edge`): one segment instead of the nearest-edge search.
+/// and its edge code (`kernel::decode_edge`): one segment instead of the nearest-edge search,
+/// and none at all for an inside fragment: its `t` and `q` are then placeholders (the edge's
+/// start), which the layered shader never reads (its occupancy is constant inside).
 #[inline]
 pub(crate) fn sample_on_edge<T: Real>(f: &FaceSetup<T>, px: T, py: T, dist: T, code: u8) -> Sample<T> {
     let b = barycentric(f, px, py);
     let (bc, inv_s) = clip_barycentric(b);
     let (edge, inside) = crate::raster::kernel::decode_edge(code);
+    if inside {
+        return Sample { b, bc, inv_s, inside, d2: -dist, edge, t: T::ZERO, q: f.v[edge] };
+    }
     let (_, t, q) = segment(f, edge, px, py);
-    let d2 = if inside { -dist } else { dist };
-    Sample { b, bc, inv_s, inside, d2, edge, t, q }
+    Sample { b, bc, inv_s, inside, d2: dist, edge, t, q }
 }
 
 /// Clipped barycentrics `max(b, 0)` renormalised, and the normaliser `1 / Σ max(bᵢ, 0)`.
