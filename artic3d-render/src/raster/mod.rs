@@ -27,7 +27,8 @@ use kernel::{EMPTY, HitsOut, PixelParams, Scratch, rasterize_mesh, setup_faces};
 /// keeps what the rasterizer computed for the vertices it saw: their per-face setup records
 /// (about 150 bytes a face) and, per fragment, the signed distance to the face's boundary
 /// and the nearest edge (5 bytes in f32), which the shaders reuse when given the same
-/// vertices and recompute otherwise. Barycentrics and depths are recomputed when needed
+/// vertices and recompute otherwise, and each pixel's fragment count (1 byte a pixel, so
+/// shaders skip empty pixels without reading their id slots). Barycentrics and depths are recomputed when needed
 /// ([`Fragments::details`]). The buffers are recycled when the last clone is dropped
 /// ([`release_buffers`]).
 #[derive(Clone, Debug)]
