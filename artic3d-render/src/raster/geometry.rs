@@ -197,7 +197,7 @@ pub(crate) fn sample<T: Real>(f: &FaceSetup<T>, px: T, py: T) -> Sample<T> {
 /// and its edge code (`kernel::decode_edge`): one segment instead of the nearest-edge search,
 /// and none at all for an inside fragment: its `t` and `q` are then placeholders (the edge's
 /// start), which the layered shader never reads (its occupancy is constant inside).
-#[inline]
+#[inline(always)]
 pub(crate) fn sample_on_edge<T: Real>(f: &FaceSetup<T>, px: T, py: T, dist: T, code: u8) -> Sample<T> {
     let b = barycentric(f, px, py);
     let (bc, inv_s) = clip_barycentric(b);
