@@ -52,7 +52,8 @@ pub(crate) fn setup_faces<T: Cached>(
 /// nearest corner's depth key.
 pub(crate) struct Bins {
     pub offsets: Vec<usize>,
-    /// `(depth key of the nearest corner, face id)`, increasing within each band.
+    /// `(depth key of the nearest corner, face id)`, nearest first within each band up to
+    /// the depth buckets of [`bin_faces`] (face order within a bucket).
     pub faces: Vec<(u64, u32)>,
 }
 
@@ -258,7 +259,7 @@ fn rasterize_band<T: Real>(
         for (o, key) in out.iter_mut().zip(&keys[pix * k..pix * k + n]) {
             *o = key.id();
         }
-        // Unused slots: only the id is written (shaders never read past an EMPTY id).
+        // Unused slots: only the id is written (shaders read a pixel's first `counts` slots).
         out[n..].fill(EMPTY);
     }
 }

@@ -28,8 +28,8 @@ use kernel::{EMPTY, HitsOut, PixelParams, Scratch, rasterize_mesh, setup_faces};
 /// (about 150 bytes a face) and, per fragment, the signed distance to the face's boundary
 /// and the nearest edge (5 bytes in f32), which the shaders reuse when given the same
 /// vertices and recompute otherwise, and each pixel's fragment count (1 byte a pixel, so
-/// shaders skip empty pixels without reading their id slots). Barycentrics and depths are recomputed when needed
-/// ([`Fragments::details`]). The buffers are recycled when the last clone is dropped
+/// shaders skip empty pixels without reading their id slots). Barycentrics and depths are
+/// recomputed when needed ([`Fragments::details`]). The buffers are recycled when the last clone is dropped
 /// ([`release_buffers`]).
 #[derive(Clone, Debug)]
 pub struct Fragments {
@@ -217,10 +217,17 @@ impl Fragments {
         self.counts.iter().map(|&n| usize::from(n)).sum()
     }
 
-    /// `[B, H, W]` row-major: each pixel's number of fragments (its first that many ids are
-    /// set, the rest `EMPTY`).
-    pub(crate) fn counts(&self) -> &[u8] {
-        &self.counts
+    /// The set fragment ids of each pixel of row `row` of mesh `b`, left to right: each
+    /// pixel's first count-many ids (empty for an empty pixel), read off the per-pixel counts
+    /// so that empty pixels cost no read of their id slots.
+    pub(crate) fn row_ids(&self, b: usize, row: usize) -> impl Iterator<Item = &[u32]> {
+        let s = &self.settings;
+        let (w, k) = (s.width, s.faces_per_pixel);
+        let first = (b * s.height + row) * w;
+        self.ids[first * k..(first + w) * k]
+            .chunks_exact(k)
+            .zip(&self.counts[first..first + w])
+            .map(|(ids, &n)| &ids[..usize::from(n)])
     }
 
     /// `[B, H, W, K]` i64 tensor of face ids, −1 where empty (pytorch3d's `pix_to_face`, but

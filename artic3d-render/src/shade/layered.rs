@@ -205,16 +205,12 @@ impl LayeredOp {
                 let row = y0 + r;
                 let py = T::of(row as f64 + 0.5);
                 let first = (b * h + row) * w * k;
-                let ids_row = fr.ids[first..first + w * k].chunks_exact(k);
-                let counts = &fr.counts()[(b * h + row) * w..(b * h + row + 1) * w];
-                for (col, ((o, ids), &n)) in out_row.chunks_exact_mut(c + 1).zip(ids_row).zip(counts).enumerate() {
-                    // Empty pixels: the background, alpha 0 (the per-pixel counts, a small
-                    // array, spare reading their ids).
-                    if n == 0 {
+                for (col, (o, ids)) in out_row.chunks_exact_mut(c + 1).zip(fr.row_ids(b, row)).enumerate() {
+                    // Empty pixels: the background, alpha 0.
+                    if ids.is_empty() {
                         o[..c].copy_from_slice(&background);
                         continue;
                     }
-                    let ids = &ids[..usize::from(n)];
                     let base = first + col * k;
                     let px = T::of(col as f64 + 0.5);
                     // Composite front to back on the fly (the backward pass re-collects the
@@ -285,28 +281,18 @@ impl LayeredOp {
             let mut wg = vec![T::ZERO; c];
             let mut g_bc = [T::ZERO; 3];
             for row in rows {
-                for col in 0..w {
+                for (col, ids) in fr.row_ids(b, row).enumerate() {
                     let pix = (b * h + row) * w + col;
                     let g = &grad[pix * (c + 1)..(pix + 1) * (c + 1)];
-                    let base = pix * k;
-                    let n = usize::from(fr.counts()[pix]);
                     // No fragments (the background alone) or no upstream gradient: nothing to
                     // pass back.
-                    if n == 0 || g.iter().all(|&x| x == T::ZERO) {
+                    if ids.is_empty() || g.iter().all(|&x| x == T::ZERO) {
                         continue;
                     }
                     let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
-                    let pix_hits = hits.map(|(d, e)| (&d[base..base + n], &e[base..base + n]));
-                    self.layers::<T, C>(
-                        setups,
-                        &fr.ids[base..base + n],
-                        pix_hits,
-                        colors,
-                        px,
-                        py,
-                        &mut layers,
-                        &mut cols,
-                    );
+                    let base = pix * k;
+                    let pix_hits = hits.map(|(d, e)| (&d[base..base + ids.len()], &e[base..base + ids.len()]));
+                    self.layers::<T, C>(setups, ids, pix_hits, colors, px, py, &mut layers, &mut cols);
                     // Back-to-front sweep: `behind` = colour seen behind layer l, `rest` = its
                     // transmittance.
                     for ch in 0..c {
@@ -343,8 +329,7 @@ impl LayeredOp {
                         for ch in 0..c {
                             wg[ch] = wgt * g[ch];
                         }
-                        for (j, &vi) in tri.iter().enumerate() {
-                            let a = &colors[vi as usize * c..(vi as usize + 1) * c];
+                        for (j, (&vi, a)) in tri.iter().zip(corners(tri, colors, c)).enumerate() {
                             let dst = &mut acc_col[vi as usize * c..(vi as usize + 1) * c];
                             let bj = layer.smp.bc[j];
                             for ch in 0..c {

@@ -74,15 +74,11 @@ impl SilhouetteOp {
                 let row = y0 + r;
                 let py = T::of(row as f64 + 0.5);
                 let first = (b * h + row) * w * k;
-                let ids = fr.ids[first..first + w * k].chunks_exact(k);
-                let counts = &fr.counts()[(b * h + row) * w..(b * h + row + 1) * w];
-                for (col, ((o, ids), &n)) in out_row.iter_mut().zip(ids).zip(counts).enumerate() {
-                    // Empty pixels (most of the image) stay 0; the per-pixel counts (a small
-                    // array) spare reading their ids.
-                    if n == 0 {
+                for (col, (o, ids)) in out_row.iter_mut().zip(fr.row_ids(b, row)).enumerate() {
+                    // Empty pixels (most of the image) stay 0.
+                    if ids.is_empty() {
                         continue;
                     }
-                    let ids = &ids[..usize::from(n)];
                     let mut prod = T::ONE;
                     match dists {
                         // The rasterizer's signed distances when it saw these vertices.
@@ -132,13 +128,10 @@ impl SilhouetteOp {
             for row in rows {
                 let py = T::of(row as f64 + 0.5);
                 let first = (b * h + row) * w;
-                let ids_row = fr.ids[first * k..(first + w) * k].chunks_exact(k);
-                let counts = &fr.counts()[first..first + w];
-                for (col, ((&g, ids), &n)) in grad[first..first + w].iter().zip(ids_row).zip(counts).enumerate() {
-                    if n == 0 || g == T::ZERO {
+                for (col, (&g, ids)) in grad[first..first + w].iter().zip(fr.row_ids(b, row)).enumerate() {
+                    if ids.is_empty() || g == T::ZERO {
                         continue;
                     }
-                    let ids = &ids[..usize::from(n)];
                     let px = T::of(col as f64 + 0.5);
                     let base = (first + col) * k;
                     layer.clear();
