@@ -116,9 +116,29 @@ fn occupancy_outside<T: Real>(d2: T, inv_sigma: T) -> T {
 }
 
 /// The attributes (`[V, C]`, `c` channels) of the three corners of triangle `tri`.
+///
+/// With the channel count known at compile time (`C > 0`, then `c == C`) each corner is one
+/// bounds-checked row of fixed length (the range slicing of the dynamic path costs about
+/// three times the instructions, and this runs for every layer of every pixel).
 #[inline(always)]
-fn corners<'a, T: Real>(tri: &[u32; 3], colors: &'a [T], c: usize) -> [&'a [T]; 3] {
-    tri.map(|vi| &colors[vi as usize * c..(vi as usize + 1) * c])
+fn corners<'a, T: Real, const C: usize>(tri: &[u32; 3], colors: &'a [T], c: usize) -> [&'a [T]; 3] {
+    if C > 0 {
+        let rows = colors.as_chunks::<C>().0;
+        tri.map(|vi| &rows[vi as usize][..])
+    } else {
+        tri.map(|vi| &colors[vi as usize * c..(vi as usize + 1) * c])
+    }
+}
+
+/// Row `vi` (`c` values) of a `[V, c]` buffer, mutable; fixed-length when `C > 0` (as
+/// [`corners`]).
+#[inline(always)]
+fn row_mut<T, const C: usize>(values: &mut [T], vi: u32, c: usize) -> &mut [T] {
+    if C > 0 {
+        &mut values.as_chunks_mut::<C>().0[vi as usize][..]
+    } else {
+        &mut values[vi as usize * c..(vi as usize + 1) * c]
+    }
 }
 
 /// Channel `ch` of the attributes at clipped barycentrics `bc`, from the triangle's
@@ -129,25 +149,20 @@ fn interpolate<T: Real>(corners: &[&[T]; 3], bc: &[T; 3], ch: usize) -> T {
 }
 
 impl LayeredOp {
-    /// Collects the visible layers of a pixel (stopping after the first opaque one) and their
-    /// colours into `cols` (`layers × C`). Returns the final transmittance.
+    /// Collects the visible layers of a pixel (stopping after the first opaque one). Returns
+    /// the final transmittance.
     #[allow(clippy::too_many_arguments)]
-    fn layers<T: Real, const C: usize>(
+    fn layers<T: Real>(
         &self,
         setups: &[Option<FaceSetup<T>>],
         ids: &[u32],
         hits: Option<(&[T], &[u8])>,
-        colors: &[T],
         px: T,
         py: T,
         out: &mut Vec<Layer<T>>,
-        cols: &mut Vec<T>,
     ) -> T {
-        let faces = self.frags.faces.indices();
-        let c = self.channels_for::<C>();
         let inv_sigma = T::of(1.0 / self.sigma_px);
         out.clear();
-        cols.clear();
         let mut trans = T::ONE;
         for (kk, &id) in ids.iter().enumerate() {
             let Some(f) = setups[id as usize].as_ref() else { continue };
@@ -157,10 +172,6 @@ impl LayeredOp {
                 None => sample(f, px, py),
             };
             let alpha = occupancy(&smp, inv_sigma);
-            let a = corners(&faces[id as usize], colors, c);
-            for ch in 0..c {
-                cols.push(interpolate(&a, &smp.bc, ch));
-            }
             out.push(Layer { id, smp, alpha, trans });
             trans *= T::ONE - alpha;
             if trans == T::ZERO {
@@ -231,7 +242,7 @@ impl LayeredOp {
                             }
                         };
                         let wgt = trans * alpha;
-                        let a = corners(&faces[id as usize], colors, c);
+                        let a = corners::<T, C>(&faces[id as usize], colors, c);
                         for ch in 0..c {
                             o[ch] += wgt * interpolate(&a, &bc, ch);
                         }
@@ -275,7 +286,8 @@ impl LayeredOp {
             let setups = &setups[b];
             let colors = &colors[b * nv * c..(b + 1) * nv * c];
             let mut layers = Vec::with_capacity(k);
-            let mut cols = Vec::with_capacity(k * c);
+            // The colour of the current layer.
+            let mut ck = vec![T::ZERO; c];
             let mut behind = vec![T::ZERO; c];
             // The upstream colour gradient weighted by the layer's visibility.
             let mut wg = vec![T::ZERO; c];
@@ -292,21 +304,24 @@ impl LayeredOp {
                     let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
                     let base = pix * k;
                     let pix_hits = hits.map(|(d, e)| (&d[base..base + ids.len()], &e[base..base + ids.len()]));
-                    self.layers::<T, C>(setups, ids, pix_hits, colors, px, py, &mut layers, &mut cols);
+                    self.layers(setups, ids, pix_hits, px, py, &mut layers);
                     // Back-to-front sweep: `behind` = colour seen behind layer l, `rest` = its
                     // transmittance.
                     for ch in 0..c {
                         behind[ch] = T::of(self.background[b * c + ch]);
                     }
                     let mut rest = T::ONE;
-                    for (l, layer) in layers.iter().enumerate().rev() {
-                        let ck = &cols[l * c..(l + 1) * c];
+                    for layer in layers.iter().rev() {
+                        let tri = &faces[layer.id as usize];
+                        let a = corners::<T, C>(tri, colors, c);
+                        for ch in 0..c {
+                            ck[ch] = interpolate(&a, &layer.smp.bc, ch);
+                        }
                         let mut contrast = T::ZERO;
                         for ch in 0..c {
                             contrast += g[ch] * (ck[ch] - behind[ch]);
                         }
                         let g_alpha = layer.trans * (contrast + g[c] * rest);
-                        let tri = &faces[layer.id as usize];
                         let mut corner = [[T::ZERO; 2]; 3];
                         if !layer.smp.inside {
                             // α = exp(−d²/σ): dα/dd² = −α/σ (0 inside, where α ≡ 1).
@@ -329,8 +344,8 @@ impl LayeredOp {
                         for ch in 0..c {
                             wg[ch] = wgt * g[ch];
                         }
-                        for (j, (&vi, a)) in tri.iter().zip(corners(tri, colors, c)).enumerate() {
-                            let dst = &mut acc_col[vi as usize * c..(vi as usize + 1) * c];
+                        for (j, (&vi, a)) in tri.iter().zip(a).enumerate() {
+                            let dst = row_mut::<T, C>(acc_col, vi, c);
                             let bj = layer.smp.bc[j];
                             for ch in 0..c {
                                 dst[ch] += bj * wg[ch];
@@ -341,8 +356,9 @@ impl LayeredOp {
                             add_bary_grad(f, &layer.smp, g_bc, &mut corner);
                         }
                         for (cg, &vi) in corner.iter().zip(tri) {
-                            acc_pos[vi as usize * 3] += cg[0];
-                            acc_pos[vi as usize * 3 + 1] += cg[1];
+                            let dst = row_mut::<T, 3>(acc_pos, vi, 3);
+                            dst[0] += cg[0];
+                            dst[1] += cg[1];
                         }
                         for ch in 0..c {
                             behind[ch] = layer.alpha * ck[ch] + (T::ONE - layer.alpha) * behind[ch];
