@@ -253,14 +253,15 @@ fn rasterize_band<T: Real>(
         }
     }
     let BandLists { keys, counts, .. } = lists;
-    for (pix, &n) in counts.iter().enumerate() {
-        let out = &mut ids[pix * k..(pix + 1) * k];
-        let n = n as usize;
-        for (o, key) in out.iter_mut().zip(&keys[pix * k..pix * k + n]) {
+    // Unused slots: only the id is written (shaders read a pixel's first `counts` slots).
+    // One fill for the band, then the ids of the pixels that have fragments (a fill per
+    // pixel was a `memset` call for each of the image's pixels).
+    ids.fill(EMPTY);
+    for (pix, &n) in counts.iter().enumerate().filter(|&(_, &n)| n > 0) {
+        let (out, keys) = (&mut ids[pix * k..(pix + 1) * k], &keys[pix * k..(pix + 1) * k]);
+        for (o, key) in out.iter_mut().zip(keys).take(n as usize) {
             *o = key.id();
         }
-        // Unused slots: only the id is written (shaders read a pixel's first `counts` slots).
-        out[n..].fill(EMPTY);
     }
 }
 
