@@ -177,9 +177,52 @@ pub(crate) fn rasterize_mesh<T: Cached>(
     );
 }
 
+/// Rasterizes one band: the portable kernel with [`LANES`] lanes, or on x86-64 CPUs with
+/// AVX2 the same kernel compiled for AVX2 with [`WIDE_LANES`] lanes (detected once at run
+/// time; the crate is built for the baseline x86-64 ISA). Both give bit-identical fragments:
+/// the same IEEE operations per lane (no fused multiply-adds), only the lane count and the
+/// instruction set differ.
 // Kept out of line so that profiles attribute the rasterizer's time to it.
 #[inline(never)]
 fn rasterize_band<T: Real>(
+    setups: &[Option<FaceSetup<T>>],
+    list: &[(u64, u32)],
+    y_start: usize,
+    p: PixelParams,
+    ids: &mut [u32],
+    hits: HitsOut<'_, T>,
+    scratch: &mut Scratch<T>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: `rasterize_band_avx2` only requires AVX2, which the CPU was just detected
+        // to support; it has no other precondition (its body is safe code).
+        #[allow(unsafe_code)]
+        unsafe {
+            return rasterize_band_avx2(setups, list, y_start, p, ids, hits, scratch);
+        }
+    }
+    rasterize_band_lanes::<T, LANES>(setups, list, y_start, p, ids, hits, scratch);
+}
+
+/// [`rasterize_band_lanes`] with [`WIDE_LANES`] lanes, compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn rasterize_band_avx2<T: Real>(
+    setups: &[Option<FaceSetup<T>>],
+    list: &[(u64, u32)],
+    y_start: usize,
+    p: PixelParams,
+    ids: &mut [u32],
+    hits: HitsOut<'_, T>,
+    scratch: &mut Scratch<T>,
+) {
+    rasterize_band_lanes::<T, WIDE_LANES>(setups, list, y_start, p, ids, hits, scratch);
+}
+
+/// The band kernel, evaluating `L` pixels of a face row together ([`row_depths`]).
+#[inline(always)]
+fn rasterize_band_lanes<T: Real, const L: usize>(
     setups: &[Option<FaceSetup<T>>],
     list: &[(u64, u32)],
     y_start: usize,
@@ -199,9 +242,9 @@ fn rasterize_band<T: Real>(
     // NONE orders before every non-candidate (NONE | id, id > 0) and after every real
     // candidate.
     scratch.limits.resize(rows * p.width, T::Packed::NONE);
-    scratch.row_z.resize(p.width + LANES, T::ZERO);
-    scratch.row_d.resize(p.width + LANES, T::ZERO);
-    scratch.row_e.resize(p.width + LANES, T::ZERO);
+    scratch.row_z.resize(p.width + L, T::ZERO);
+    scratch.row_d.resize(p.width + L, T::ZERO);
+    scratch.row_e.resize(p.width + L, T::ZERO);
     let Scratch { lists: keys, limits, row_z, row_d, row_e, .. } = scratch;
     let HitsOut { dists, edges, counts } = hits;
     counts.fill(0);
@@ -215,7 +258,7 @@ fn rasterize_band<T: Real>(
         let face_rows = FaceRows::new(f);
         // Narrow faces: one lane chunk covers the bbox row, and the exact per-lane test is
         // cheaper than the span computation (2–3 % of the rasterizer at 20k faces).
-        let narrow = f.bbox[1] - f.bbox[0] < LANES as i32;
+        let narrow = f.bbox[1] - f.bbox[0] < L as i32;
         let spans = (!narrow).then(|| RowSpans::new(f, p.width));
         for y in ya..yb + 1 {
             let py = T::of(y as f64 + 0.5);
@@ -231,9 +274,9 @@ fn rasterize_band<T: Real>(
             if lists.limits[row + xa..row + xb + 1].iter().all(|l| *l < nearest) {
                 continue;
             }
-            let lanes = n.div_ceil(LANES) * LANES;
+            let lanes = n.div_ceil(L) * L;
             let row_out = RowOut { z: &mut row_z[..lanes], d: &mut row_d[..lanes], code: &mut row_e[..lanes] };
-            row_depths(f, &face_rows, T::of(xa as f64 + 0.5), py, blur, p.perspective, row_out);
+            row_depths::<T, L>(f, &face_rows, T::of(xa as f64 + 0.5), py, blur, p.perspective, row_out);
             for (j, ((&z, &d), &code)) in row_z[..n].iter().zip(&row_d[..n]).zip(&row_e[..n]).enumerate() {
                 let pix = row + xa + j;
                 // `+ 0` turns a −0.0 into +0.0, whose key orders correctly; +∞ marks
@@ -314,13 +357,13 @@ impl<P: FragmentKey, T: Copy> BandLists<'_, P, T> {
 /// Depths of face `f` at consecutive pixel centres `(x0 + j, py)`, or +∞ where the face is
 /// not a candidate (outside and at squared distance ≥ `blur`, or behind the camera), and the
 /// signed squared distances to the face's boundary (negative inside) in `out_d`.
-/// `out.len()` must be a multiple of [`LANES`]; values past the span are computed and ignored.
+/// `out.len()` must be a multiple of `L`; values past the span are computed and ignored.
 ///
 /// Branch-free and in fixed-width chunks on purpose: inside/outside and the nearest edge vary
 /// from pixel to pixel (mispredicted branches cost more than evaluating all three edge
 /// distances), and the fixed chunks let the compiler use SIMD lanes.
 #[inline(always)]
-fn row_depths<T: Real>(
+fn row_depths<T: Real, const L: usize>(
     f: &FaceSetup<T>,
     fr: &FaceRows<T>,
     x0: T,
@@ -343,14 +386,14 @@ fn row_depths<T: Real>(
     let mut j0 = 0usize;
     // Lane offsets as floats (exact small integers): `dx = j0 + l` without an int → float
     // conversion per lane.
-    let lane: [T; LANES] = std::array::from_fn(|l| T::of(l as f64));
-    let chunks = out.z.chunks_exact_mut(LANES).zip(out.d.chunks_exact_mut(LANES)).zip(out.code.chunks_exact_mut(LANES));
+    let lane: [T; L] = std::array::from_fn(|l| T::of(l as f64));
+    let chunks = out.z.chunks_exact_mut(L).zip(out.d.chunks_exact_mut(L)).zip(out.code.chunks_exact_mut(L));
     for ((chunk, chunk_d), chunk_e) in chunks {
         // Fixed-size lanes (computed into arrays, then copied out) keep the loop vectorised.
-        let mut zs = [T::ZERO; LANES];
-        let mut ds = [T::ZERO; LANES];
-        let mut es = [T::ZERO; LANES];
-        for l in 0..LANES {
+        let mut zs = [T::ZERO; L];
+        let mut ds = [T::ZERO; L];
+        let mut es = [T::ZERO; L];
+        for l in 0..L {
             let dx = T::of(j0 as f64) + lane[l];
             let px = x0 + dx;
             let b = [b0[0] + f.gx[0] * dx, b0[1] + f.gx[1] * dx, b0[2] + f.gx[2] * dx];
@@ -383,12 +426,17 @@ fn row_depths<T: Real>(
         chunk.copy_from_slice(&zs);
         chunk_d.copy_from_slice(&ds);
         chunk_e.copy_from_slice(&es);
-        j0 += LANES;
+        j0 += L;
     }
 }
 
-/// Pixels evaluated together by [`row_depths`].
+/// Pixels evaluated together by [`row_depths`] in the portable kernel (one SSE2 register of
+/// f32; 8 measured 6 % more instructions there).
 const LANES: usize = 4;
+/// Pixels evaluated together in the AVX2 kernel (one AVX register of f32; at 20k faces it
+/// runs 17 % fewer instructions than the portable kernel and about 9 % less time).
+#[cfg(target_arch = "x86_64")]
+const WIDE_LANES: usize = 8;
 
 /// Per-thread buffers reused across bands.
 pub(crate) struct Scratch<T: Real> {
@@ -535,5 +583,88 @@ impl<T: Real> RowSpans<T> {
         let lo = self.x_lo.max(lo_f.floor_i32() + 1);
         let hi = self.x_hi.min(hi_f.floor_i32());
         (lo <= hi).then_some((lo as usize, hi as usize))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::{Rng, SeedableRng};
+
+    use super::*;
+
+    /// Every band of a random scene through `kernel` (ids, distances, edge codes, counts).
+    type Band = (Vec<u32>, Vec<f32>, Vec<u8>, Vec<u8>);
+
+    /// A band kernel's signature.
+    type Kernel = fn(
+        &[Option<FaceSetup<f32>>],
+        &[(u64, u32)],
+        usize,
+        PixelParams,
+        &mut [u32],
+        HitsOut<'_, f32>,
+        &mut Scratch<f32>,
+    );
+
+    fn run_bands(setups: &[Option<FaceSetup<f32>>], p: PixelParams, kernel: Kernel) -> Vec<Band> {
+        let bins = bin_faces(setups, p.height, &mut Vec::new());
+        let mut scratch = Scratch::default();
+        (0..p.height.div_ceil(BAND_ROWS))
+            .map(|band| {
+                let rows = BAND_ROWS.min(p.height - band * BAND_ROWS);
+                let n = rows * p.width;
+                let (mut ids, mut dists, mut edges, mut counts) =
+                    (vec![0; n * p.k], vec![0.0; n * p.k], vec![0; n * p.k], vec![0; n]);
+                let list = &bins.faces[bins.offsets[band]..bins.offsets[band + 1]];
+                let hits = HitsOut { dists: &mut dists, edges: &mut edges, counts: &mut counts };
+                kernel(setups, list, band * BAND_ROWS, p, &mut ids, hits, &mut scratch);
+                // Only the slots in use carry distances and edge codes.
+                for (pix, &c) in counts.iter().enumerate() {
+                    dists[pix * p.k + c as usize..(pix + 1) * p.k].fill(0.0);
+                    edges[pix * p.k + c as usize..(pix + 1) * p.k].fill(0);
+                }
+                (ids, dists, edges, counts)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_dispatched_kernel_gives_the_portable_kernels_fragments_bit_for_bit() {
+        let (width, height) = (53, 37);
+        for (seed, k, blur_px, stop_at_opaque) in
+            [(1, 4, 2.0, false), (2, 8, 0.3, true), (3, 1, 0.0, false), (4, 6, 6.0, true)]
+        {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            // Overlapping small and large triangles, some partly outside the image.
+            let nf = 300;
+            let verts: Vec<f32> = (0..nf * 3)
+                .flat_map(|i| {
+                    let size = if i / 3 % 5 == 0 { 30.0 } else { 4.0 };
+                    let (cx, cy) = (rng.random_range(-5.0..58.0f32), rng.random_range(-5.0..42.0f32));
+                    [cx + rng.random_range(-size..size), cy + rng.random_range(-size..size), rng.random_range(0.5..3.0)]
+                })
+                .collect();
+            let faces: Vec<[u32; 3]> = (0..nf as u32).map(|f| [3 * f, 3 * f + 1, 3 * f + 2]).collect();
+            let setups = setup_faces(&verts, &faces, blur_px, width, height);
+            let p = PixelParams {
+                width,
+                height,
+                k,
+                blur_px: f64::from(blur_px),
+                perspective: seed % 2 == 0,
+                stop_at_opaque,
+            };
+            let portable = run_bands(&setups, p, rasterize_band_lanes::<f32, LANES>);
+            let dispatched = run_bands(&setups, p, rasterize_band::<f32>);
+            assert!(portable.iter().map(|b| b.3.iter().map(|&c| c as usize).sum::<usize>()).sum::<usize>() > 500);
+            assert!(portable == dispatched, "seed {seed}: the kernels disagree");
+            #[cfg(target_arch = "x86_64")]
+            {
+                // And the wide lane count compiled for the baseline ISA (what the AVX2 kernel
+                // runs, on CPUs without AVX2 too).
+                let wide = run_bands(&setups, p, rasterize_band_lanes::<f32, WIDE_LANES>);
+                assert!(portable == wide, "seed {seed}: the lane counts disagree");
+            }
+        }
     }
 }
