@@ -1,12 +1,15 @@
 //! Layered RGB blending (Monnier et al., UNICORN): front-to-back "over" compositing of the K
 //! fragments with occupancy `α_k = exp(−max(dist_k, 0) / σ)`.
 
+use std::ops::Range;
+
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, DType, Layout, Shape, Tensor};
 
 use super::driver::{accumulate, for_each_band, storage_slice, with_values};
 use super::silhouette::check_sigma;
 use crate::error::{RenderError, Result};
+use crate::pool::Recycled;
 use crate::raster::geometry::{
     FaceSetup, Sample, add_bary_grad, add_d2_grad, barycentric, clipped_barycentric, sample, sample_on_edge,
 };
@@ -199,18 +202,30 @@ impl LayeredOp {
 
     fn forward_c<T: Cached, const C: usize>(&self, verts: &[T], colors: &[T]) -> Vec<T> {
         let fr = &self.frags;
+        let (h, w, c) = (fr.settings.height, fr.settings.width, self.channels_for::<C>());
+        let all = fr.all_setups(verts);
+        let inputs = Inputs { setups: &all.setups, hits: all.hits(), colors, grad: &[] };
+        let mut out = vec![T::ZERO; fr.batch * h * w * (c + 1)];
+        for_each_band(&mut out, h, w, c + 1, |b, y0, rows| self.forward_band::<T, C>(&inputs, b, y0, rows));
+        out
+    }
+
+    /// The forward pass over the rows of image `b` from `y0` into `rows` (`[rows, W, C + 1]`).
+    // A named function, out of line: it compiles to a quarter fewer instructions than the
+    // same loops did as the band closure (whose many captures were reloaded through
+    // references), and profiles attribute the forward's time to it.
+    #[inline(never)]
+    fn forward_band<T: Real, const C: usize>(&self, inputs: &Inputs<'_, T>, b: usize, y0: usize, rows: &mut [T]) {
+        let fr = &self.frags;
         let s = fr.settings;
         let (h, w, k, c) = (s.height, s.width, s.faces_per_pixel, self.channels_for::<C>());
         let nv = fr.faces.num_vertices();
-        let all = fr.all_setups(verts);
-        let setups = &all.setups;
-        let dists = all.dists();
-        let mut out = vec![T::ZERO; fr.batch * h * w * (c + 1)];
         let faces = fr.faces.indices();
         let inv_sigma = T::of(1.0 / self.sigma_px);
-        for_each_band(&mut out, h, w, c + 1, |b, y0, rows| {
-            let colors = &colors[b * nv * c..(b + 1) * nv * c];
-            let setups = &setups[b];
+        let dists = inputs.hits.map(|(d, _)| d);
+        {
+            let colors = &inputs.colors[b * nv * c..(b + 1) * nv * c];
+            let setups = &inputs.setups[b];
             let background: Vec<T> = self.background[b * c..(b + 1) * c].iter().map(|&x| T::of(x)).collect();
             for (r, out_row) in rows.chunks_exact_mut(w * (c + 1)).enumerate() {
                 let row = y0 + r;
@@ -257,8 +272,7 @@ impl LayeredOp {
                     o[c] = T::ONE - trans;
                 }
             }
-        });
-        out
+        }
     }
 
     /// Returns `[B, V, 3 + C]`-shaped gradients: positions (x, y, z = 0) then colours.
@@ -274,14 +288,32 @@ impl LayeredOp {
     fn backward_c<T: Cached, const C: usize>(&self, verts: &[T], colors: &[T], grad: &[T]) -> Vec<T> {
         let fr = &self.frags;
         let s = fr.settings;
+        let (nv, c) = (fr.faces.num_vertices(), self.channels_for::<C>());
+        let all = fr.all_setups(verts);
+        let inputs = Inputs { setups: &all.setups, hits: all.hits(), colors, grad };
+        accumulate(fr.batch, s.height, nv * (3 + c), |b, rows, acc| self.backward_band::<T, C>(&inputs, b, rows, acc))
+    }
+
+    /// The backward pass over rows `rows` of image `b`, adding into `acc` (`[V, 3 + C]`:
+    /// positions, then colours).
+    // A named function, out of line, as `forward_band` (a quarter fewer instructions than
+    // the closure).
+    #[inline(never)]
+    fn backward_band<T: Real, const C: usize>(
+        &self,
+        inputs: &Inputs<'_, T>,
+        b: usize,
+        rows: Range<usize>,
+        acc: &mut [T],
+    ) {
+        let fr = &self.frags;
+        let s = fr.settings;
         let (h, w, k, c) = (s.height, s.width, s.faces_per_pixel, self.channels_for::<C>());
         let nv = fr.faces.num_vertices();
         let faces = fr.faces.indices();
         let inv_sigma = T::of(1.0 / self.sigma_px);
-        let all = fr.all_setups(verts);
-        let setups = &all.setups;
-        let hits = all.hits();
-        accumulate(fr.batch, h, nv * (3 + c), |b, rows, acc| {
+        let Inputs { setups, hits, colors, grad } = *inputs;
+        {
             let (acc_pos, acc_col) = acc.split_at_mut(nv * 3);
             let setups = &setups[b];
             let colors = &colors[b * nv * c..(b + 1) * nv * c];
@@ -367,8 +399,19 @@ impl LayeredOp {
                     }
                 }
             }
-        })
+        }
     }
+}
+
+/// What a shader's bands read: the face setups of every mesh, the rasterizer's hits (when
+/// they apply), the `[B, V, C]` colours and (backward) the `[B, H, W, C + 1]` upstream
+/// gradient.
+#[derive(Clone, Copy)]
+struct Inputs<'a, T: Clone + 'static> {
+    setups: &'a [Recycled<Option<FaceSetup<T>>>],
+    hits: Option<(&'a [T], &'a [u8])>,
+    colors: &'a [T],
+    grad: &'a [T],
 }
 
 impl CustomOp2 for LayeredOp {
