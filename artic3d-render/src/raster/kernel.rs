@@ -5,7 +5,7 @@
 use rayon::prelude::*;
 
 use super::Cached;
-use super::geometry::{FaceSetup, barycentric, is_inside, setup_face};
+use super::geometry::{FaceSetup, is_inside, setup_face};
 use crate::pool::Recycled;
 use crate::real::{FragmentKey, Real};
 
@@ -180,8 +180,9 @@ pub(crate) fn rasterize_mesh<T: Cached>(
 /// Rasterizes one band: the portable kernel with [`LANES`] lanes, or on x86-64 CPUs with
 /// AVX2 the same kernel compiled for AVX2 with [`WIDE_LANES`] lanes (detected once at run
 /// time; the crate is built for the baseline x86-64 ISA). Both give bit-identical fragments:
-/// the same IEEE operations per lane (no fused multiply-adds), only the lane count and the
-/// instruction set differ.
+/// every lane evaluates its own pixel centre with the same IEEE operations (no fused
+/// multiply-adds), so neither the lane count, nor where a row's span starts, nor the
+/// instruction set changes a bit.
 // Kept out of line so that profiles attribute the rasterizer's time to it.
 #[inline(never)]
 fn rasterize_band<T: Real>(
@@ -372,7 +373,10 @@ fn row_depths<T: Real, const L: usize>(
     perspective: bool,
     out: RowOut<'_, T>,
 ) {
-    let b0 = barycentric(f, x0, py);
+    // Barycentrics from each pixel's own centre, `gx·px + gy·py + g0` in the order of
+    // `geometry::barycentric` (not stepped from the row's first pixel): the same bits as the
+    // shaders compute, whatever column the row's span starts at and however many lanes run.
+    let gy_py = [f.gy[0] * py, f.gy[1] * py, f.gy[2] * py];
     let inf = T::of(f64::INFINITY);
     let FaceRows { inv_z, tm, ab, a0_ab0 } = *fr;
     // Per edge e: t(x) = x·tm[e] + tc[e] along the edge, and the offsets of the pixel from
@@ -396,7 +400,11 @@ fn row_depths<T: Real, const L: usize>(
         for l in 0..L {
             let dx = T::of(j0 as f64) + lane[l];
             let px = x0 + dx;
-            let b = [b0[0] + f.gx[0] * dx, b0[1] + f.gx[1] * dx, b0[2] + f.gx[2] * dx];
+            let b = [
+                f.gx[0] * px + gy_py[0] + f.g0[0],
+                f.gx[1] * px + gy_py[1] + f.g0[1],
+                f.gx[2] * px + gy_py[2] + f.g0[2],
+            ];
             let inside = is_inside(f, b);
             let mut d2 = inf;
             let mut edge = T::ZERO;
@@ -665,6 +673,48 @@ mod tests {
                 let wide = run_bands(&setups, p, rasterize_band_lanes::<f32, WIDE_LANES>);
                 assert!(portable == wide, "seed {seed}: the lane counts disagree");
             }
+        }
+    }
+
+    #[test]
+    fn the_fragments_of_a_closed_mesh_do_not_depend_on_the_lane_count() {
+        // Ellipsoids seen by an orthographic camera, as the benchmark renders them: outside
+        // its face, a pixel's clipped barycentrics collapse onto a shared corner, so the faces
+        // around that corner tie in depth up to the last bit, and their order in the K-list
+        // follows the rounding of the barycentrics.
+        let (sphere, tris) = crate::icosphere(3);
+        let (mut verts, mut faces) = (Vec::new(), Vec::new());
+        for (c, r) in [
+            ([0.0, 0.1, 0.0], [0.45, 0.2, 0.2]),
+            ([0.65, 0.42, 0.0], [0.14, 0.12, 0.11]),
+            ([0.35, -0.35, 0.12], [0.06, 0.3, 0.06]),
+        ] {
+            let first = (verts.len() / 3) as u32;
+            verts.extend(sphere.iter().flat_map(|v| (0..3).map(move |i| (c[i] + r[i] * f64::from(v[i])) as f32)));
+            faces.extend(tris.iter().map(|t| t.map(|i| i + first)));
+        }
+        let n = verts.len() / 3;
+        let world = candle_core::Tensor::from_vec(verts, (1, n, 3), &candle_core::Device::Cpu).unwrap();
+        let eye = crate::Camera::orbit_eye(glam::DVec3::ZERO, 35.0, 15.0, 5.0);
+        let cam = crate::Camera::look_at_orthographic(eye, glam::DVec3::ZERO, glam::DVec3::Y, 1.0, 512, 512);
+        let screen: Vec<f32> =
+            crate::Camera::project(&[cam], &world).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+        let settings = crate::RasterSettings::for_sigma(512, 512, 8, 1e-5);
+        let blur = (settings.blur_radius * settings.ndc2_to_px2()) as f32;
+        let setups = setup_faces(&screen, &faces, blur, 512, 512);
+        for stop_at_opaque in [false, true] {
+            let p = PixelParams {
+                width: 512,
+                height: 512,
+                k: 8,
+                blur_px: f64::from(blur),
+                perspective: false,
+                stop_at_opaque,
+            };
+            let portable = run_bands(&setups, p, rasterize_band_lanes::<f32, LANES>);
+            assert!(portable == run_bands(&setups, p, rasterize_band::<f32>));
+            #[cfg(target_arch = "x86_64")]
+            assert!(portable == run_bands(&setups, p, rasterize_band_lanes::<f32, WIDE_LANES>));
         }
     }
 }
