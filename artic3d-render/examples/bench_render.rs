@@ -11,36 +11,60 @@
 //! (rasterize + shader) and forward + backward (`out.backward()`, an
 //! upstream gradient of ones, so Candle's loss arithmetic is not timed), and the peak heap growth during one forward + backward (a counting global
 //! allocator, the one `unsafe` spot of this example).
+//!
+//! The allocator under the counter is mimalloc, as in the `artic3d` program: every call
+//! returns fresh multi-megabyte tensors (Candle owns them), which glibc's malloc hands back to
+//! the OS and faults in again on the next call, a quarter of the layered shader's time at
+//! 20k faces (`docs/notes/render-performance.md` has both allocators' figures).
 #![allow(missing_docs)]
 
-use std::alloc::{GlobalAlloc, Layout, System};
+use std::alloc::{GlobalAlloc, Layout};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use artic3d_render::{Camera, Faces, RasterSettings, icosphere, layered_rgb, rasterize, soft_silhouette};
 use candle_core::{DType, Device, Tensor, Var};
 use glam::DVec3;
+use mimalloc::MiMalloc;
 
 struct Counting;
 static CURRENT: AtomicUsize = AtomicUsize::new(0);
 static PEAK: AtomicUsize = AtomicUsize::new(0);
 
-// SAFETY: every call forwards to the system allocator unchanged; the counters are only
-// statistics.
+// SAFETY: every call forwards to mimalloc unchanged; the counters are only statistics.
 #[allow(unsafe_code)]
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        // SAFETY: same contract as `System.alloc`.
-        let p = unsafe { System.alloc(layout) };
+        // SAFETY: same contract as `MiMalloc.alloc`.
+        let p = unsafe { MiMalloc.alloc(layout) };
         if !p.is_null() {
             let now = CURRENT.fetch_add(layout.size(), Ordering::Relaxed) + layout.size();
             PEAK.fetch_max(now, Ordering::Relaxed);
         }
         p
     }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        // SAFETY: same contract as `MiMalloc.alloc_zeroed`.
+        let p = unsafe { MiMalloc.alloc_zeroed(layout) };
+        if !p.is_null() {
+            let now = CURRENT.fetch_add(layout.size(), Ordering::Relaxed) + layout.size();
+            PEAK.fetch_max(now, Ordering::Relaxed);
+        }
+        p
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        // SAFETY: same contract as `MiMalloc.realloc`.
+        let p = unsafe { MiMalloc.realloc(ptr, layout, new_size) };
+        if !p.is_null() {
+            CURRENT.fetch_sub(layout.size(), Ordering::Relaxed);
+            let now = CURRENT.fetch_add(new_size, Ordering::Relaxed) + new_size;
+            PEAK.fetch_max(now, Ordering::Relaxed);
+        }
+        p
+    }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as `System.dealloc`.
-        unsafe { System.dealloc(ptr, layout) };
+        // SAFETY: same contract as `MiMalloc.dealloc`.
+        unsafe { MiMalloc.dealloc(ptr, layout) };
         CURRENT.fetch_sub(layout.size(), Ordering::Relaxed);
     }
 }
