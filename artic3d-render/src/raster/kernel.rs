@@ -330,26 +330,30 @@ impl<P: FragmentKey, T: Copy> BandLists<'_, P, T> {
     fn insert(&mut self, pix: usize, key: P, dist: T, code: u8, stop_at_opaque: bool) {
         let k = self.k;
         let base = pix * k;
+        // The pixel's slots, sliced once (one bounds check each, none in the shifting loop).
+        let keys = &mut self.keys[base..base + k];
+        let dists = &mut self.dists[base..base + k];
+        let edges = &mut self.edges[base..base + k];
         // A full list loses its last entry (it orders after `key`).
         let n = (self.counts[pix] as usize + 1).min(k);
-        let mut i = base + n - 1;
-        while i > base && self.keys[i - 1] > key {
-            self.keys[i] = self.keys[i - 1];
-            self.dists[i] = self.dists[i - 1];
-            self.edges[i] = self.edges[i - 1];
+        let mut i = n - 1;
+        while i > 0 && keys[i - 1] > key {
+            keys[i] = keys[i - 1];
+            dists[i] = dists[i - 1];
+            edges[i] = edges[i - 1];
             i -= 1;
         }
-        self.keys[i] = key;
-        self.dists[i] = dist;
-        self.edges[i] = code;
+        keys[i] = key;
+        dists[i] = dist;
+        edges[i] = code;
         if stop_at_opaque && decode_edge(code).1 {
             // Nothing behind the nearest inside fragment matters any more.
-            self.counts[pix] = (i - base + 1) as u8;
+            self.counts[pix] = (i + 1) as u8;
             self.limits[pix] = key;
         } else {
             self.counts[pix] = n as u8;
             if n == k {
-                self.limits[pix] = self.keys[base + k - 1];
+                self.limits[pix] = keys[k - 1];
             }
         }
     }
