@@ -172,21 +172,9 @@ pub(crate) fn rasterize_mesh<T: Cached>(
             // Nearest faces first: their fragments fill the K-lists early, and farther faces are
             // then rejected per row before any per-pixel work.
             let list = &bins.faces[bins.offsets[band]..bins.offsets[band + 1]];
-            let hits = HitsOut { dists, edges, counts };
-            rasterize_band(BandJob { setups, list, y_start: band * BAND_ROWS, p, ids, hits }, scratch);
+            rasterize_band(setups, list, band * BAND_ROWS, p, ids, HitsOut { dists, edges, counts }, scratch);
         },
     );
-}
-
-/// One band's work: the mesh's face setups, the faces that reach the band (nearest first),
-/// its first row, the pixel parameters, and its outputs (`[rows, W, K]` ids and hits).
-struct BandJob<'a, T> {
-    setups: &'a [Option<FaceSetup<T>>],
-    list: &'a [(u64, u32)],
-    y_start: usize,
-    p: PixelParams,
-    ids: &'a mut [u32],
-    hits: HitsOut<'a, T>,
 }
 
 /// Rasterizes one band: the portable kernel with [`LANES`] lanes, or on x86-64 CPUs with
@@ -197,30 +185,58 @@ struct BandJob<'a, T> {
 /// instruction set changes a bit.
 // Kept out of line so that profiles attribute the rasterizer's time to it.
 #[inline(never)]
-fn rasterize_band<T: Real>(job: BandJob<'_, T>, scratch: &mut Scratch<T>) {
+fn rasterize_band<T: Real>(
+    setups: &[Option<FaceSetup<T>>],
+    list: &[(u64, u32)],
+    y_start: usize,
+    p: PixelParams,
+    ids: &mut [u32],
+    hits: HitsOut<'_, T>,
+    scratch: &mut Scratch<T>,
+) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: `rasterize_band_avx2` only requires AVX2, which the CPU was just detected
         // to support; it has no other precondition (its body is safe code).
         #[allow(unsafe_code)]
         unsafe {
-            return rasterize_band_avx2(job, scratch);
+            return rasterize_band_avx2(setups, list, y_start, p, ids, hits, scratch);
         }
     }
-    rasterize_band_lanes::<T, LANES>(job, scratch);
+    rasterize_band_lanes::<T, LANES>(setups, list, y_start, p, ids, hits, scratch);
 }
 
 /// [`rasterize_band_lanes`] with [`WIDE_LANES`] lanes, compiled for AVX2.
+///
+/// The three band functions repeat one signature on purpose: the kernel's slices must reach
+/// it as function arguments, which the compiler knows not to alias. Bundled into a struct
+/// (tried), they are read through it and that knowledge is lost: the kernel then ran twice
+/// the instructions at a quarter of the speed.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn rasterize_band_avx2<T: Real>(job: BandJob<'_, T>, scratch: &mut Scratch<T>) {
-    rasterize_band_lanes::<T, WIDE_LANES>(job, scratch);
+fn rasterize_band_avx2<T: Real>(
+    setups: &[Option<FaceSetup<T>>],
+    list: &[(u64, u32)],
+    y_start: usize,
+    p: PixelParams,
+    ids: &mut [u32],
+    hits: HitsOut<'_, T>,
+    scratch: &mut Scratch<T>,
+) {
+    rasterize_band_lanes::<T, WIDE_LANES>(setups, list, y_start, p, ids, hits, scratch);
 }
 
 /// The band kernel, evaluating `L` pixels of a face row together ([`row_depths`]).
 #[inline(always)]
-fn rasterize_band_lanes<T: Real, const L: usize>(job: BandJob<'_, T>, scratch: &mut Scratch<T>) {
-    let BandJob { setups, list, y_start, p, ids, hits } = job;
+fn rasterize_band_lanes<T: Real, const L: usize>(
+    setups: &[Option<FaceSetup<T>>],
+    list: &[(u64, u32)],
+    y_start: usize,
+    p: PixelParams,
+    ids: &mut [u32],
+    hits: HitsOut<'_, T>,
+    scratch: &mut Scratch<T>,
+) {
     let k = p.k;
     let rows = ids.len() / (p.width * k);
     // Per pixel, the candidates so far sorted front to back: packed keys in `lists`, their
@@ -597,7 +613,15 @@ mod tests {
     type Band = (Vec<u32>, Vec<f32>, Vec<u8>, Vec<u8>);
 
     /// A band kernel's signature.
-    type Kernel = fn(BandJob<'_, f32>, &mut Scratch<f32>);
+    type Kernel = fn(
+        &[Option<FaceSetup<f32>>],
+        &[(u64, u32)],
+        usize,
+        PixelParams,
+        &mut [u32],
+        HitsOut<'_, f32>,
+        &mut Scratch<f32>,
+    );
 
     fn run_bands(setups: &[Option<FaceSetup<f32>>], p: PixelParams, kernel: Kernel) -> Vec<Band> {
         let bins = bin_faces(setups, p.height, &mut Vec::new());
@@ -610,7 +634,7 @@ mod tests {
                     (vec![0; n * p.k], vec![0.0; n * p.k], vec![0; n * p.k], vec![0; n]);
                 let list = &bins.faces[bins.offsets[band]..bins.offsets[band + 1]];
                 let hits = HitsOut { dists: &mut dists, edges: &mut edges, counts: &mut counts };
-                kernel(BandJob { setups, list, y_start: band * BAND_ROWS, p, ids: &mut ids, hits }, &mut scratch);
+                kernel(setups, list, band * BAND_ROWS, p, &mut ids, hits, &mut scratch);
                 // Only the slots in use carry distances and edge codes.
                 for (pix, &c) in counts.iter().enumerate() {
                     dists[pix * p.k + c as usize..(pix + 1) * p.k].fill(0.0);
