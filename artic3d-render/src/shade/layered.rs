@@ -223,54 +223,52 @@ impl LayeredOp {
         let faces = fr.faces.indices();
         let inv_sigma = T::of(1.0 / self.sigma_px);
         let dists = inputs.hits.map(|(d, _)| d);
-        {
-            let colors = &inputs.colors[b * nv * c..(b + 1) * nv * c];
-            let setups = &inputs.setups[b];
-            let background: Vec<T> = self.background[b * c..(b + 1) * c].iter().map(|&x| T::of(x)).collect();
-            for (r, out_row) in rows.chunks_exact_mut(w * (c + 1)).enumerate() {
-                let row = y0 + r;
-                let py = T::of(row as f64 + 0.5);
-                let first = (b * h + row) * w * k;
-                for (col, (o, ids)) in out_row.chunks_exact_mut(c + 1).zip(fr.row_ids(b, row)).enumerate() {
-                    // Empty pixels: the background, alpha 0.
-                    if ids.is_empty() {
-                        o[..c].copy_from_slice(&background);
-                        continue;
-                    }
-                    let base = first + col * k;
-                    let px = T::of(col as f64 + 0.5);
-                    // Composite front to back on the fly (the backward pass re-collects the
-                    // layers it needs).
-                    let mut trans = T::ONE;
-                    for (kk, &id) in ids.iter().enumerate() {
-                        let Some(f) = setups[id as usize].as_ref() else { continue };
-                        // With the rasterizer's signed distance only the barycentrics are left
-                        // to compute (no nearest-edge search).
-                        let (bc, alpha) = match dists {
-                            Some(d) => {
-                                let bc = clipped_barycentric(barycentric(f, px, py));
-                                (bc, occupancy_signed(d[base + kk], inv_sigma))
-                            }
-                            None => {
-                                let smp = sample(f, px, py);
-                                (smp.bc, occupancy(&smp, inv_sigma))
-                            }
-                        };
-                        let wgt = trans * alpha;
-                        let a = corners::<T, C>(&faces[id as usize], colors, c);
-                        for ch in 0..c {
-                            o[ch] += wgt * interpolate(&a, &bc, ch);
-                        }
-                        trans *= T::ONE - alpha;
-                        if trans == T::ZERO {
-                            break;
-                        }
-                    }
-                    for ch in 0..c {
-                        o[ch] += trans * background[ch];
-                    }
-                    o[c] = T::ONE - trans;
+        let colors = &inputs.colors[b * nv * c..(b + 1) * nv * c];
+        let setups = &inputs.setups[b];
+        let background: Vec<T> = self.background[b * c..(b + 1) * c].iter().map(|&x| T::of(x)).collect();
+        for (r, out_row) in rows.chunks_exact_mut(w * (c + 1)).enumerate() {
+            let row = y0 + r;
+            let py = T::of(row as f64 + 0.5);
+            let first = (b * h + row) * w * k;
+            for (col, (o, ids)) in out_row.chunks_exact_mut(c + 1).zip(fr.row_ids(b, row)).enumerate() {
+                // Empty pixels: the background, alpha 0.
+                if ids.is_empty() {
+                    o[..c].copy_from_slice(&background);
+                    continue;
                 }
+                let base = first + col * k;
+                let px = T::of(col as f64 + 0.5);
+                // Composite front to back on the fly (the backward pass re-collects the
+                // layers it needs).
+                let mut trans = T::ONE;
+                for (kk, &id) in ids.iter().enumerate() {
+                    let Some(f) = setups[id as usize].as_ref() else { continue };
+                    // With the rasterizer's signed distance only the barycentrics are left
+                    // to compute (no nearest-edge search).
+                    let (bc, alpha) = match dists {
+                        Some(d) => {
+                            let bc = clipped_barycentric(barycentric(f, px, py));
+                            (bc, occupancy_signed(d[base + kk], inv_sigma))
+                        }
+                        None => {
+                            let smp = sample(f, px, py);
+                            (smp.bc, occupancy(&smp, inv_sigma))
+                        }
+                    };
+                    let wgt = trans * alpha;
+                    let a = corners::<T, C>(&faces[id as usize], colors, c);
+                    for ch in 0..c {
+                        o[ch] += wgt * interpolate(&a, &bc, ch);
+                    }
+                    trans *= T::ONE - alpha;
+                    if trans == T::ZERO {
+                        break;
+                    }
+                }
+                for ch in 0..c {
+                    o[ch] += trans * background[ch];
+                }
+                o[c] = T::ONE - trans;
             }
         }
     }
@@ -313,90 +311,80 @@ impl LayeredOp {
         let faces = fr.faces.indices();
         let inv_sigma = T::of(1.0 / self.sigma_px);
         let Inputs { setups, hits, colors, grad } = *inputs;
-        {
-            let (acc_pos, acc_col) = acc.split_at_mut(nv * 3);
-            let setups = &setups[b];
-            let colors = &colors[b * nv * c..(b + 1) * nv * c];
-            let mut layers = Vec::with_capacity(k);
-            // The colour of the current layer.
-            let mut ck = vec![T::ZERO; c];
-            let mut behind = vec![T::ZERO; c];
-            // The upstream colour gradient weighted by the layer's visibility.
-            let mut wg = vec![T::ZERO; c];
-            let mut g_bc = [T::ZERO; 3];
-            for row in rows {
-                for (col, ids) in fr.row_ids(b, row).enumerate() {
-                    let pix = (b * h + row) * w + col;
-                    let g = &grad[pix * (c + 1)..(pix + 1) * (c + 1)];
-                    // No fragments (the background alone) or no upstream gradient: nothing to
-                    // pass back.
-                    if ids.is_empty() || g.iter().all(|&x| x == T::ZERO) {
-                        continue;
-                    }
-                    let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
-                    let base = pix * k;
-                    let pix_hits = hits.map(|(d, e)| (&d[base..base + ids.len()], &e[base..base + ids.len()]));
-                    self.layers(setups, ids, pix_hits, px, py, &mut layers);
-                    // Back-to-front sweep: `behind` = colour seen behind layer l, `rest` = its
-                    // transmittance.
+        let (acc_pos, acc_col) = acc.split_at_mut(nv * 3);
+        let setups = &setups[b];
+        let colors = &colors[b * nv * c..(b + 1) * nv * c];
+        let mut layers = Vec::with_capacity(k);
+        // The colour of the current layer.
+        let mut ck = vec![T::ZERO; c];
+        let mut behind = vec![T::ZERO; c];
+        // The upstream colour gradient weighted by the layer's visibility.
+        let mut wg = vec![T::ZERO; c];
+        let mut g_bc = [T::ZERO; 3];
+        for row in rows {
+            for (col, ids) in fr.row_ids(b, row).enumerate() {
+                let pix = (b * h + row) * w + col;
+                let g = &grad[pix * (c + 1)..(pix + 1) * (c + 1)];
+                // No fragments (the background alone) or no upstream gradient: nothing to
+                // pass back.
+                if ids.is_empty() || g.iter().all(|&x| x == T::ZERO) {
+                    continue;
+                }
+                let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
+                let base = pix * k;
+                let pix_hits = hits.map(|(d, e)| (&d[base..base + ids.len()], &e[base..base + ids.len()]));
+                self.layers(setups, ids, pix_hits, px, py, &mut layers);
+                // Back-to-front sweep: `behind` = colour seen behind layer l, `rest` = its
+                // transmittance.
+                for ch in 0..c {
+                    behind[ch] = T::of(self.background[b * c + ch]);
+                }
+                let mut rest = T::ONE;
+                for layer in layers.iter().rev() {
+                    let tri = &faces[layer.id as usize];
+                    let a = corners::<T, C>(tri, colors, c);
                     for ch in 0..c {
-                        behind[ch] = T::of(self.background[b * c + ch]);
+                        ck[ch] = interpolate(&a, &layer.smp.bc, ch);
                     }
-                    let mut rest = T::ONE;
-                    for layer in layers.iter().rev() {
-                        let tri = &faces[layer.id as usize];
-                        let a = corners::<T, C>(tri, colors, c);
-                        for ch in 0..c {
-                            ck[ch] = interpolate(&a, &layer.smp.bc, ch);
-                        }
-                        let mut contrast = T::ZERO;
-                        for ch in 0..c {
-                            contrast += g[ch] * (ck[ch] - behind[ch]);
-                        }
-                        let g_alpha = layer.trans * (contrast + g[c] * rest);
-                        let mut corner = [[T::ZERO; 2]; 3];
-                        if !layer.smp.inside {
-                            // α = exp(−d²/σ): dα/dd² = −α/σ (0 inside, where α ≡ 1).
-                            let smp = &layer.smp;
-                            add_d2_grad(
-                                smp.edge,
-                                smp.t,
-                                smp.q,
-                                px,
-                                py,
-                                -g_alpha * layer.alpha * inv_sigma,
-                                &mut corner,
-                            );
-                        }
-                        // Colour: c_k = Σ b̂_i a_i.
-                        let wgt = layer.trans * layer.alpha;
-                        for j in 0..3 {
-                            g_bc[j] = T::ZERO;
-                        }
-                        for ch in 0..c {
-                            wg[ch] = wgt * g[ch];
-                        }
-                        for (j, (&vi, a)) in tri.iter().zip(a).enumerate() {
-                            let dst = row_mut::<T, C>(acc_col, vi, c);
-                            let bj = layer.smp.bc[j];
-                            for ch in 0..c {
-                                dst[ch] += bj * wg[ch];
-                                g_bc[j] += wg[ch] * a[ch];
-                            }
-                        }
-                        if let Some(f) = setups[layer.id as usize].as_ref() {
-                            add_bary_grad(f, &layer.smp, g_bc, &mut corner);
-                        }
-                        for (cg, &vi) in corner.iter().zip(tri) {
-                            let dst = row_mut::<T, 3>(acc_pos, vi, 3);
-                            dst[0] += cg[0];
-                            dst[1] += cg[1];
-                        }
-                        for ch in 0..c {
-                            behind[ch] = layer.alpha * ck[ch] + (T::ONE - layer.alpha) * behind[ch];
-                        }
-                        rest *= T::ONE - layer.alpha;
+                    let mut contrast = T::ZERO;
+                    for ch in 0..c {
+                        contrast += g[ch] * (ck[ch] - behind[ch]);
                     }
+                    let g_alpha = layer.trans * (contrast + g[c] * rest);
+                    let mut corner = [[T::ZERO; 2]; 3];
+                    if !layer.smp.inside {
+                        // α = exp(−d²/σ): dα/dd² = −α/σ (0 inside, where α ≡ 1).
+                        let smp = &layer.smp;
+                        add_d2_grad(smp.edge, smp.t, smp.q, px, py, -g_alpha * layer.alpha * inv_sigma, &mut corner);
+                    }
+                    // Colour: c_k = Σ b̂_i a_i.
+                    let wgt = layer.trans * layer.alpha;
+                    for j in 0..3 {
+                        g_bc[j] = T::ZERO;
+                    }
+                    for ch in 0..c {
+                        wg[ch] = wgt * g[ch];
+                    }
+                    for (j, (&vi, a)) in tri.iter().zip(a).enumerate() {
+                        let dst = row_mut::<T, C>(acc_col, vi, c);
+                        let bj = layer.smp.bc[j];
+                        for ch in 0..c {
+                            dst[ch] += bj * wg[ch];
+                            g_bc[j] += wg[ch] * a[ch];
+                        }
+                    }
+                    if let Some(f) = setups[layer.id as usize].as_ref() {
+                        add_bary_grad(f, &layer.smp, g_bc, &mut corner);
+                    }
+                    for (cg, &vi) in corner.iter().zip(tri) {
+                        let dst = row_mut::<T, 3>(acc_pos, vi, 3);
+                        dst[0] += cg[0];
+                        dst[1] += cg[1];
+                    }
+                    for ch in 0..c {
+                        behind[ch] = layer.alpha * ck[ch] + (T::ONE - layer.alpha) * behind[ch];
+                    }
+                    rest *= T::ONE - layer.alpha;
                 }
             }
         }
