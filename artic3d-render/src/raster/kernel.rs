@@ -645,6 +645,20 @@ mod tests {
             .collect()
     }
 
+    /// Asserts that the dispatched kernel and the wide lane count compiled for the baseline
+    /// ISA (what the AVX2 kernel runs, on CPUs without AVX2 too) give the portable kernel's
+    /// bands bit for bit; returns those bands.
+    fn assert_kernels_agree(setups: &[Option<FaceSetup<f32>>], p: PixelParams, case: &str) -> Vec<Band> {
+        let portable = run_bands(setups, p, rasterize_band_lanes::<f32, LANES>);
+        assert!(portable == run_bands(setups, p, rasterize_band::<f32>), "{case}: the kernels disagree");
+        #[cfg(target_arch = "x86_64")]
+        assert!(
+            portable == run_bands(setups, p, rasterize_band_lanes::<f32, WIDE_LANES>),
+            "{case}: the lane counts disagree"
+        );
+        portable
+    }
+
     #[test]
     fn the_dispatched_kernel_gives_the_portable_kernels_fragments_bit_for_bit() {
         let (width, height) = (53, 37);
@@ -671,17 +685,8 @@ mod tests {
                 perspective: seed % 2 == 0,
                 stop_at_opaque,
             };
-            let portable = run_bands(&setups, p, rasterize_band_lanes::<f32, LANES>);
-            let dispatched = run_bands(&setups, p, rasterize_band::<f32>);
+            let portable = assert_kernels_agree(&setups, p, &format!("seed {seed}"));
             assert!(portable.iter().map(|b| b.3.iter().map(|&c| c as usize).sum::<usize>()).sum::<usize>() > 500);
-            assert!(portable == dispatched, "seed {seed}: the kernels disagree");
-            #[cfg(target_arch = "x86_64")]
-            {
-                // And the wide lane count compiled for the baseline ISA (what the AVX2 kernel
-                // runs, on CPUs without AVX2 too).
-                let wide = run_bands(&setups, p, rasterize_band_lanes::<f32, WIDE_LANES>);
-                assert!(portable == wide, "seed {seed}: the lane counts disagree");
-            }
         }
     }
 
@@ -720,10 +725,7 @@ mod tests {
                 perspective: false,
                 stop_at_opaque,
             };
-            let portable = run_bands(&setups, p, rasterize_band_lanes::<f32, LANES>);
-            assert!(portable == run_bands(&setups, p, rasterize_band::<f32>));
-            #[cfg(target_arch = "x86_64")]
-            assert!(portable == run_bands(&setups, p, rasterize_band_lanes::<f32, WIDE_LANES>));
+            assert_kernels_agree(&setups, p, &format!("stop_at_opaque {stop_at_opaque}"));
         }
     }
 }
