@@ -257,7 +257,10 @@ fn rasterize_band_lanes<T: Real, const L: usize>(
     let mut lists = BandLists { k, keys, dists, edges, counts, limits };
     let blur = T::of(p.blur_px);
     let y_end = y_start + rows - 1;
-    for &(zmin_key, id) in list {
+    for (i, &(zmin_key, id)) in list.iter().enumerate() {
+        if let Some(&(_, ahead)) = list.get(i + PREFETCH_AHEAD) {
+            prefetch_record(&setups[ahead as usize]);
+        }
         let Some(f) = setups[id as usize].as_ref() else { continue };
         let ya = (f.bbox[2] as usize).max(y_start);
         let yb = (f.bbox[3] as usize).min(y_end);
@@ -445,6 +448,36 @@ fn row_depths<T: Real, const L: usize>(
         chunk_e.copy_from_slice(&es);
         j0 += L;
     }
+}
+
+/// How many faces ahead of the current one the band kernel prefetches a setup. The faces come
+/// in depth order, so their setups are read from scattered addresses; without the prefetch the
+/// kernel waited on those loads (5–7 % of its time at 20k faces; 4, 8, 16 and 32 ahead
+/// measured alike).
+const PREFETCH_AHEAD: usize = 8;
+
+/// Asks the CPU to start loading `record` into its caches (a hint: it changes no value).
+#[inline(always)]
+fn prefetch_record<R>(record: &R) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        let start = std::ptr::from_ref(record).cast::<i8>();
+        // Every cache line the record touches: one per 64 bytes from its start, and its last
+        // byte's (a record need not start on a line).
+        let last = size_of::<R>().saturating_sub(1);
+        for line in (0..size_of::<R>()).step_by(64).chain([last]) {
+            // SAFETY: `_mm_prefetch` needs SSE, part of the x86-64 baseline every build
+            // targets; a prefetch never faults and writes nothing, and the addresses lie inside
+            // `record`, a live reference.
+            #[allow(unsafe_code)]
+            unsafe {
+                _mm_prefetch::<_MM_HINT_T0>(start.wrapping_add(line));
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = record;
 }
 
 /// Pixels evaluated together by [`row_depths`] in the portable kernel (one SSE2 register of
