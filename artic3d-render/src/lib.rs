@@ -45,6 +45,7 @@ mod faces;
 mod hard;
 pub mod image_io;
 mod pool;
+mod prefetch;
 pub mod preview;
 mod primitives;
 mod raster;

@@ -7,6 +7,7 @@ use rayon::prelude::*;
 use super::Cached;
 use super::geometry::{FaceSetup, is_inside, setup_face};
 use crate::pool::Recycled;
+use crate::prefetch::prefetch_record;
 use crate::real::{FragmentKey, Real};
 
 /// Marks an unused fragment slot.
@@ -455,30 +456,6 @@ fn row_depths<T: Real, const L: usize>(
 /// kernel waited on those loads (5–7 % of its time at 20k faces; 4, 8, 16 and 32 ahead
 /// measured alike).
 const PREFETCH_AHEAD: usize = 8;
-
-/// Asks the CPU to start loading `record` into its caches (a hint: it changes no value).
-#[inline(always)]
-fn prefetch_record<R>(record: &R) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
-        let start = std::ptr::from_ref(record).cast::<i8>();
-        // Every cache line the record touches: one per 64 bytes from its start, and its last
-        // byte's (a record need not start on a line).
-        let last = size_of::<R>().saturating_sub(1);
-        for line in (0..size_of::<R>()).step_by(64).chain([last]) {
-            // SAFETY: `_mm_prefetch` needs SSE, part of the x86-64 baseline every build
-            // targets; a prefetch never faults and writes nothing, and the addresses lie inside
-            // `record`, a live reference.
-            #[allow(unsafe_code)]
-            unsafe {
-                _mm_prefetch::<_MM_HINT_T0>(start.wrapping_add(line));
-            }
-        }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = record;
-}
 
 /// Pixels evaluated together by [`row_depths`] in the portable kernel (one SSE2 register of
 /// f32; 8 measured 6 % more instructions there).

@@ -92,10 +92,13 @@ struct LayeredOp {
     background: Vec<f64>,
 }
 
-/// One fragment of a pixel, as the backward pass needs it.
+/// One visible fragment of a pixel, as the backward pass's back-to-front sweep needs it: which
+/// of the pixel's slots it is, its occupancy and the transmittance in front of it. The sweep
+/// evaluates the face at the pixel itself (a whole [`Sample`] per layer, built in the first
+/// pass and copied into a list, had cost a quarter of the backward's time).
+#[derive(Clone, Copy)]
 struct Layer<T> {
-    id: u32,
-    smp: Sample<T>,
+    slot: usize,
     alpha: T,
     trans: T,
 }
@@ -154,12 +157,15 @@ fn interpolate<T: Real>(corners: &[&[T]; 3], bc: &[T; 3], ch: usize) -> T {
 impl LayeredOp {
     /// Collects the visible layers of a pixel (stopping after the first opaque one). Returns
     /// the final transmittance.
-    #[allow(clippy::too_many_arguments)]
+    ///
+    /// With the rasterizer's hits the occupancies come from its signed distances alone (no
+    /// face is evaluated here); without them each face is sampled (and the sweep samples it
+    /// again).
     fn layers<T: Real>(
         &self,
         setups: &[Option<FaceSetup<T>>],
         ids: &[u32],
-        hits: Option<(&[T], &[u8])>,
+        dists: Option<&[T]>,
         px: T,
         py: T,
         out: &mut Vec<Layer<T>>,
@@ -167,15 +173,16 @@ impl LayeredOp {
         let inv_sigma = T::of(1.0 / self.sigma_px);
         out.clear();
         let mut trans = T::ONE;
-        for (kk, &id) in ids.iter().enumerate() {
-            let Some(f) = setups[id as usize].as_ref() else { continue };
-            let smp = match hits {
-                // The rasterizer's distance and nearest edge: no nearest-edge search.
-                Some((dists, edges)) => sample_on_edge(f, px, py, dists[kk], edges[kk]),
-                None => sample(f, px, py),
+        for (slot, &id) in ids.iter().enumerate() {
+            let alpha = match dists {
+                // The rasterizer kept only faces with setups.
+                Some(d) => occupancy_signed(d[slot], inv_sigma),
+                None => {
+                    let Some(f) = setups[id as usize].as_ref() else { continue };
+                    occupancy(&sample(f, px, py), inv_sigma)
+                }
             };
-            let alpha = occupancy(&smp, inv_sigma);
-            out.push(Layer { id, smp, alpha, trans });
+            out.push(Layer { slot, alpha, trans });
             trans *= T::ONE - alpha;
             if trans == T::ZERO {
                 break;
@@ -333,7 +340,7 @@ impl LayeredOp {
                 let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
                 let base = pix * k;
                 let pix_hits = hits.map(|(d, e)| (&d[base..base + ids.len()], &e[base..base + ids.len()]));
-                self.layers(setups, ids, pix_hits, px, py, &mut layers);
+                self.layers(setups, ids, pix_hits.map(|(d, _)| d), px, py, &mut layers);
                 // Back-to-front sweep: `behind` = colour seen behind layer l, `rest` = its
                 // transmittance.
                 for ch in 0..c {
@@ -341,10 +348,18 @@ impl LayeredOp {
                 }
                 let mut rest = T::ONE;
                 for layer in layers.iter().rev() {
-                    let tri = &faces[layer.id as usize];
+                    let id = ids[layer.slot];
+                    // Every collected layer has a setup.
+                    let Some(f) = setups[id as usize].as_ref() else { continue };
+                    let smp = match pix_hits {
+                        // The rasterizer's distance and nearest edge: no nearest-edge search.
+                        Some((dists, edges)) => sample_on_edge(f, px, py, dists[layer.slot], edges[layer.slot]),
+                        None => sample(f, px, py),
+                    };
+                    let tri = &faces[id as usize];
                     let a = corners::<T, C>(tri, colors, c);
                     for ch in 0..c {
-                        ck[ch] = interpolate(&a, &layer.smp.bc, ch);
+                        ck[ch] = interpolate(&a, &smp.bc, ch);
                     }
                     let mut contrast = T::ZERO;
                     for ch in 0..c {
@@ -352,9 +367,8 @@ impl LayeredOp {
                     }
                     let g_alpha = layer.trans * (contrast + g[c] * rest);
                     let mut corner = [[T::ZERO; 2]; 3];
-                    if !layer.smp.inside {
+                    if !smp.inside {
                         // α = exp(−d²/σ): dα/dd² = −α/σ (0 inside, where α ≡ 1).
-                        let smp = &layer.smp;
                         add_d2_grad(smp.edge, smp.t, smp.q, px, py, -g_alpha * layer.alpha * inv_sigma, &mut corner);
                     }
                     // Colour: c_k = Σ b̂_i a_i.
@@ -367,15 +381,13 @@ impl LayeredOp {
                     }
                     for (j, (&vi, a)) in tri.iter().zip(a).enumerate() {
                         let dst = row_mut::<T, C>(acc_col, vi, c);
-                        let bj = layer.smp.bc[j];
+                        let bj = smp.bc[j];
                         for ch in 0..c {
                             dst[ch] += bj * wg[ch];
                             g_bc[j] += wg[ch] * a[ch];
                         }
                     }
-                    if let Some(f) = setups[layer.id as usize].as_ref() {
-                        add_bary_grad(f, &layer.smp, g_bc, &mut corner);
-                    }
+                    add_bary_grad(f, &smp, g_bc, &mut corner);
                     for (cg, &vi) in corner.iter().zip(tri) {
                         let dst = row_mut::<T, 3>(acc_pos, vi, 3);
                         dst[0] += cg[0];
