@@ -127,7 +127,7 @@ pub fn hard_render(screen_verts: &Tensor, frags: &Fragments) -> Result<Vec<HardF
             depth: vec![f32::INFINITY; h * w],
         };
         for pix in 0..h * w {
-            let id = frags.ids[(b * h * w + pix) * k];
+            let id = frags.ids()[(b * h * w + pix) * k];
             if id == EMPTY {
                 continue;
             }
@@ -149,6 +149,6 @@ pub fn hard_render(screen_verts: &Tensor, frags: &Fragments) -> Result<Vec<HardF
 pub fn coverage_mask(frags: &Fragments, device: &candle_core::Device) -> Result<Tensor> {
     let s = frags.settings;
     let k = s.faces_per_pixel;
-    let data: Vec<f32> = frags.ids.chunks_exact(k).map(|c| if c[0] == EMPTY { 0.0 } else { 1.0 }).collect();
+    let data: Vec<f32> = frags.ids().chunks_exact(k).map(|c| if c[0] == EMPTY { 0.0 } else { 1.0 }).collect();
     Ok(Tensor::from_vec(data, (frags.batch, s.height, s.width), device)?)
 }

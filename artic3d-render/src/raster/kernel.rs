@@ -146,9 +146,9 @@ pub(crate) fn decode_edge(code: u8) -> (usize, bool) {
     ((code & 3) as usize, code & 4 != 0)
 }
 
-/// Rasterizes one mesh into `out` (`[H, W, K]` face ids; every entry is written, unused
-/// slots with `EMPTY`) and `hits` (each fragment's signed distance and nearest edge; unused
-/// slots keep whatever they held).
+/// Rasterizes one mesh into `out` (`[H, W, K]` face ids, all `EMPTY` on entry: only each
+/// pixel's used slots are written) and `hits` (each fragment's signed distance and nearest
+/// edge; unused slots keep whatever they held).
 pub(crate) fn rasterize_mesh<T: Cached>(
     setups: &[Option<FaceSetup<T>>],
     p: PixelParams,
@@ -306,10 +306,7 @@ fn rasterize_band_lanes<T: Real, const L: usize>(
         }
     }
     let BandLists { keys, counts, .. } = lists;
-    // Unused slots: only the id is written (shaders read a pixel's first `counts` slots).
-    // One fill for the band, then the ids of the pixels that have fragments (a fill per
-    // pixel was a `memset` call for each of the image's pixels).
-    ids.fill(EMPTY);
+    // Only the used slots are written: the others are `EMPTY` already (`raster::slots`).
     for (pix, &n) in counts.iter().enumerate().filter(|&(_, &n)| n > 0) {
         let (out, keys) = (&mut ids[pix * k..(pix + 1) * k], &keys[pix * k..(pix + 1) * k]);
         for (o, key) in out.iter_mut().zip(keys).take(n as usize) {

@@ -5,6 +5,7 @@ pub(crate) mod geometry;
 pub(crate) mod input;
 pub(crate) mod kernel;
 mod settings;
+mod slots;
 
 use std::sync::Arc;
 
@@ -20,6 +21,7 @@ use crate::real::Real;
 use geometry::{FaceSetup, depth, sample};
 use input::{check_finite, check_vertex_shape, float_dtype, to_vec};
 use kernel::{EMPTY, HitsOut, PixelParams, Scratch, rasterize_mesh, setup_faces};
+use slots::Slots;
 
 /// The result of rasterization: the face ids of the K nearest fragments of every pixel.
 ///
@@ -33,9 +35,8 @@ use kernel::{EMPTY, HitsOut, PixelParams, Scratch, rasterize_mesh, setup_faces};
 /// ([`release_buffers`]).
 #[derive(Clone, Debug)]
 pub struct Fragments {
-    pub(crate) ids: Arc<Recycled<u32>>,
-    /// `[B, H, W]`: each pixel's number of fragments (its ids past that are `EMPTY`).
-    pub(crate) counts: Arc<Recycled<u8>>,
+    /// `[B, H, W, K]` ids (`EMPTY` past each pixel's count) and the `[B, H, W]` counts.
+    pub(crate) slots: Arc<Slots>,
     pub(crate) faces: Faces,
     pub(crate) settings: RasterSettings,
     pub(crate) batch: usize,
@@ -87,12 +88,8 @@ pub(crate) enum SetupCache {
     Empty,
 }
 
-/// Released fragment-id buffers.
-static IDS: Pool<u32> = Pool::new();
 /// Released edge-code buffers.
 static EDGES: Pool<u8> = Pool::new();
-/// Released per-pixel fragment-count buffers.
-static COUNTS: Pool<u8> = Pool::new();
 
 /// Frees the buffers the renderer keeps for reuse.
 ///
@@ -106,9 +103,8 @@ static COUNTS: Pool<u8> = Pool::new();
 /// artic3d_render::release_buffers();
 /// ```
 pub fn release_buffers() {
-    IDS.clear();
+    Slots::release();
     EDGES.clear();
-    COUNTS.clear();
     f32::setup_pool().clear();
     f32::value_pool().clear();
     f32::dist_pool().clear();
@@ -202,19 +198,19 @@ impl Fragments {
 
     /// Raw face ids, `[B, H, W, K]` row-major, `u32::MAX` where empty.
     pub fn ids(&self) -> &[u32] {
-        &self.ids
+        self.slots.ids()
     }
 
     /// The face id of fragment `k` at pixel `(row, col)` of mesh `b`, if any.
     pub fn face_at(&self, b: usize, row: usize, col: usize, k: usize) -> Option<u32> {
         let s = &self.settings;
         let i = ((b * s.height + row) * s.width + col) * s.faces_per_pixel + k;
-        self.ids.get(i).copied().filter(|&id| id != EMPTY)
+        self.ids().get(i).copied().filter(|&id| id != EMPTY)
     }
 
     /// Number of non-empty fragment slots.
     pub fn num_fragments(&self) -> usize {
-        self.counts.iter().map(|&n| usize::from(n)).sum()
+        self.slots.counts().iter().map(|&n| usize::from(n)).sum()
     }
 
     /// The set fragment ids of each pixel of row `row` of mesh `b`, left to right: each
@@ -224,9 +220,9 @@ impl Fragments {
         let s = &self.settings;
         let (w, k) = (s.width, s.faces_per_pixel);
         let first = (b * s.height + row) * w;
-        self.ids[first * k..(first + w) * k]
+        self.ids()[first * k..(first + w) * k]
             .chunks_exact(k)
-            .zip(&self.counts[first..first + w])
+            .zip(&self.slots.counts()[first..first + w])
             .map(|(ids, &n)| &ids[..usize::from(n)])
     }
 
@@ -234,7 +230,7 @@ impl Fragments {
     /// indexing the shared face list).
     pub fn pix_to_face(&self, device: &Device) -> Result<Tensor> {
         let s = &self.settings;
-        let data: Vec<i64> = self.ids.iter().map(|&i| if i == EMPTY { -1 } else { i64::from(i) }).collect();
+        let data: Vec<i64> = self.ids().iter().map(|&i| if i == EMPTY { -1 } else { i64::from(i) }).collect();
         Ok(Tensor::from_vec(data, (self.batch, s.height, s.width, s.faces_per_pixel), device)?)
     }
 
@@ -253,7 +249,7 @@ impl Fragments {
         let s = self.settings;
         let (h, w, k) = (s.height, s.width, s.faces_per_pixel);
         let scale = T::of(1.0 / s.ndc2_to_px2());
-        let n = self.ids.len();
+        let n = self.ids().len();
         let mut zbuf = vec![T::of(-1.0); n];
         let mut dists = vec![T::of(-1.0); n];
         let mut bary = vec![T::of(-1.0); n * 3];
@@ -264,7 +260,7 @@ impl Fragments {
                 let (px, py) = (T::of(col as f64 + 0.5), T::of(row as f64 + 0.5));
                 for kk in 0..k {
                     let i = (b * h * w + pix) * k + kk;
-                    let id = self.ids[i];
+                    let id = self.ids()[i];
                     let Some(f) = (id != EMPTY).then(|| setups[id as usize].as_ref()).flatten() else { continue };
                     let smp = sample(f, px, py);
                     zbuf[i] = depth(f, smp.bc, s.perspective_correct);
@@ -368,8 +364,8 @@ fn rasterize_t<T: Cached>(
         stop_at_opaque: s.stop_at_opaque,
     };
     let per_image = s.width * s.height * s.faces_per_pixel;
-    // Every entry is overwritten by the kernel (stale pooled contents never survive).
-    let mut ids = IDS.take(batch * per_image, EMPTY);
+    // All EMPTY: the kernel writes only the used slots.
+    let mut slots = Slots::new(batch * s.width * s.height, s.faces_per_pixel);
     let stride = faces.num_vertices() * 3;
     let setups: Setups<T> = (0..batch)
         .map(|b| {
@@ -379,7 +375,7 @@ fn rasterize_t<T: Cached>(
     let mut dists = T::dist_pool().take(batch * per_image, T::ZERO);
     let mut edges = EDGES.take(batch * per_image, 0);
     let pixels = s.width * s.height;
-    let mut counts = COUNTS.take(batch * pixels, 0);
+    let (ids, counts) = slots.parts_mut();
     ids.par_chunks_mut(per_image)
         .zip(dists.par_chunks_mut(per_image))
         .zip(edges.par_chunks_mut(per_image))
@@ -389,5 +385,5 @@ fn rasterize_t<T: Cached>(
             rasterize_mesh(setups, params, out, HitsOut { dists, edges, counts })
         });
     let cache = T::wrap(Cache { verts, setups, hits: Some(Hits { dists, edges }) });
-    Ok(Fragments { ids: Arc::new(ids), counts: Arc::new(counts), faces: faces.clone(), settings: s, batch, cache })
+    Ok(Fragments { slots: Arc::new(slots), faces: faces.clone(), settings: s, batch, cache })
 }
