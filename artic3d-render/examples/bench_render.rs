@@ -7,6 +7,10 @@
 //! A last row renders one icosphere (2,562 vertices, 5,120 faces) at 512², K = 50,
 //! σ = 1e-4: the workload of the pytorch3d CPU anchor (107 s forward + backward).
 //!
+//! Shaders: the soft silhouette; layered RGB blending of constant per-vertex colours
+//! (gradients for the positions), the same over `stop_at_opaque` fragments, and the same
+//! with the colours differentiated too (`layered_rgb+colour_grad`).
+//!
 //! Each row times (median over the iterations, after warm-up) the forward pass
 //! (rasterize + shader) and forward + backward (`out.backward()`, an
 //! upstream gradient of ones, so Candle's loss arithmetic is not timed), and the peak heap growth during one forward + backward (a counting global
@@ -95,6 +99,8 @@ const PARTS: [([f64; 3], [f64; 3]); 16] = [
 struct Scene {
     screen: Var,
     colors: Tensor,
+    /// The same colours as a variable (the rows that differentiate them too).
+    colors_var: Var,
     faces: Faces,
 }
 
@@ -130,6 +136,7 @@ fn scene_of(level: u32, size: usize, parts: &[([f64; 3], [f64; 3])]) -> Scene {
     let screen = Camera::project(&[cam], &world).unwrap();
     Scene {
         screen: Var::from_tensor(&screen).unwrap(),
+        colors_var: Var::from_vec(colors.clone(), (1, n, 3), &dev).unwrap(),
         colors: Tensor::from_vec(colors, (1, n, 3), &dev).unwrap(),
         faces: Faces::new(faces, n).unwrap(),
     }
@@ -142,6 +149,10 @@ enum Shader {
     /// Layered blending over fragments rasterized with `stop_at_opaque` (the same image and
     /// gradients, fewer fragments).
     LayeredStop,
+    /// Layered blending differentiated with respect to the colours too (the other layered
+    /// rows treat them as constants, like a shape fit rendering fixed features, and the
+    /// backward pass then skips their gradient).
+    LayeredColourGrad,
 }
 
 fn run(s: &Scene, shader: Shader, settings: &RasterSettings, sigma: f64, weights: &Tensor, backward: bool) {
@@ -151,12 +162,16 @@ fn run(s: &Scene, shader: Shader, settings: &RasterSettings, sigma: f64, weights
         Shader::Layered | Shader::LayeredStop => {
             layered_rgb(s.screen.as_tensor(), &s.colors, &frags, sigma, &[1.0, 1.0, 1.0]).unwrap()
         }
+        Shader::LayeredColourGrad => {
+            layered_rgb(s.screen.as_tensor(), s.colors_var.as_tensor(), &frags, sigma, &[1.0, 1.0, 1.0]).unwrap()
+        }
     };
     if backward {
         // Seeded with ones: measures the renderer's backward, not Candle's loss arithmetic.
         let _ = weights;
         let grads = out.backward().unwrap();
         assert!(grads.get(s.screen.as_tensor()).is_some());
+        assert_eq!(grads.get(s.colors_var.as_tensor()).is_some(), shader == Shader::LayeredColourGrad);
     } else {
         std::hint::black_box(out);
     }
@@ -196,7 +211,7 @@ fn main() {
     for level in [3u32, 4, 0] {
         // Level 0 here stands for the single-sphere anchor workload (K = 50, σ = 1e-4 only).
         let s = if level == 0 { anchor_scene(size) } else { scene(level, size) };
-        for shader in [Shader::Silhouette, Shader::Layered, Shader::LayeredStop] {
+        for shader in [Shader::Silhouette, Shader::Layered, Shader::LayeredStop, Shader::LayeredColourGrad] {
             if level == 0 && shader != Shader::Silhouette {
                 continue;
             }
@@ -237,6 +252,7 @@ fn main() {
         Shader::Silhouette => "silhouette",
         Shader::Layered => "layered_rgb",
         Shader::LayeredStop => "layered_rgb+stop",
+        Shader::LayeredColourGrad => "layered_rgb+colour_grad",
     };
     if json {
         let items: Vec<String> = rows

@@ -75,6 +75,37 @@ fn layered_gradient_matches_finite_differences() {
     }
 }
 
+/// A constant input (no variable upstream) gets no gradient, and leaving its share out does
+/// not change the other input's gradient by a bit.
+#[test]
+fn layered_gradients_of_only_the_variable_inputs() {
+    let (w, h, k, sigma, batch, nf) = (20, 20, 8, 3e-3, 2, 10);
+    let (x, faces) = random_triangles(21, batch, nf, w as f64, h as f64, 6.0);
+    let nv = nf * 3;
+    let c = 3;
+    let cols = random_unit(22, batch * nv * c);
+    let settings = RasterSettings::for_sigma(w, h, k, sigma);
+    let pos = Var::from_tensor(&tensor(&x, &[batch, nv, 3])).unwrap();
+    let col = Var::from_tensor(&tensor(&cols, &[batch, nv, c])).unwrap();
+    let frags = rasterize(pos.as_tensor(), &faces, &settings).unwrap();
+    let bg = [0.2, 0.5, 0.9];
+    let wgt = tensor(&random_values(23, batch * w * h * (c + 1)), &[batch, h, w, c + 1]);
+    let loss = |p: &Tensor, q: &Tensor| {
+        layered_rgb(p, q, &frags, sigma, &bg).unwrap().mul(&wgt).unwrap().sum_all().unwrap().backward().unwrap()
+    };
+    let values = |t: &Tensor| -> Vec<f64> { t.flatten_all().unwrap().to_vec1().unwrap() };
+    let both = loss(pos.as_tensor(), col.as_tensor());
+    let (gp, gc) = (values(both.get(pos.as_tensor()).unwrap()), values(both.get(col.as_tensor()).unwrap()));
+    let fixed_colours = tensor(&cols, &[batch, nv, c]);
+    let only_pos = loss(pos.as_tensor(), &fixed_colours);
+    assert!(only_pos.get(&fixed_colours).is_none());
+    assert_eq!(values(only_pos.get(pos.as_tensor()).unwrap()), gp);
+    let fixed_positions = tensor(&x, &[batch, nv, 3]);
+    let only_col = loss(&fixed_positions, col.as_tensor());
+    assert!(only_col.get(&fixed_positions).is_none());
+    assert_eq!(values(only_col.get(col.as_tensor()).unwrap()), gc);
+}
+
 #[test]
 fn per_mesh_backgrounds_and_feature_channels() {
     let (x, faces) = random_triangles(7, 2, 5, 12.0, 12.0, 4.0);

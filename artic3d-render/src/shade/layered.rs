@@ -280,27 +280,29 @@ impl LayeredOp {
         }
     }
 
-    /// Returns `[B, V, 3 + C]`-shaped gradients: positions (x, y, z = 0) then colours.
-    fn backward<T: Cached>(&self, verts: &[T], colors: &[T], grad: &[T]) -> Vec<T> {
+    /// Returns the wanted gradients, `[B, V, 3]` positions (x, y, z = 0) then `[B, V, C]`
+    /// colours, flattened per mesh (`[B, V · (3 + C)]` when both are wanted).
+    fn backward<T: Cached>(&self, verts: &[T], colors: &[T], grad: &[T], want: Wanted) -> Vec<T> {
         match self.channels {
-            1 => self.backward_c::<T, 1>(verts, colors, grad),
-            3 => self.backward_c::<T, 3>(verts, colors, grad),
-            4 => self.backward_c::<T, 4>(verts, colors, grad),
-            _ => self.backward_c::<T, 0>(verts, colors, grad),
+            1 => self.backward_c::<T, 1>(verts, colors, grad, want),
+            3 => self.backward_c::<T, 3>(verts, colors, grad, want),
+            4 => self.backward_c::<T, 4>(verts, colors, grad, want),
+            _ => self.backward_c::<T, 0>(verts, colors, grad, want),
         }
     }
 
-    fn backward_c<T: Cached, const C: usize>(&self, verts: &[T], colors: &[T], grad: &[T]) -> Vec<T> {
+    fn backward_c<T: Cached, const C: usize>(&self, verts: &[T], colors: &[T], grad: &[T], want: Wanted) -> Vec<T> {
         let fr = &self.frags;
         let s = fr.settings;
         let (nv, c) = (fr.faces.num_vertices(), self.channels_for::<C>());
         let all = fr.all_setups(verts);
         let inputs = Inputs { setups: &all.setups, hits: all.hits(), colors, grad };
-        accumulate(fr.batch, s.height, nv * (3 + c), |b, rows, acc| self.backward_band::<T, C>(&inputs, b, rows, acc))
+        let len = want.len(nv, c);
+        accumulate(fr.batch, s.height, len, |b, rows, acc| self.backward_band::<T, C>(&inputs, b, rows, want, acc))
     }
 
-    /// The backward pass over rows `rows` of image `b`, adding into `acc` (`[V, 3 + C]`:
-    /// positions, then colours).
+    /// The backward pass over rows `rows` of image `b`, adding into `acc` (the wanted
+    /// gradients: `[V, 3]` positions, then `[V, C]` colours).
     // A named function, out of line, as `forward_band` (a quarter fewer instructions than
     // the closure).
     #[inline(never)]
@@ -309,6 +311,7 @@ impl LayeredOp {
         inputs: &Inputs<'_, T>,
         b: usize,
         rows: Range<usize>,
+        want: Wanted,
         acc: &mut [T],
     ) {
         let fr = &self.frags;
@@ -318,7 +321,7 @@ impl LayeredOp {
         let faces = fr.faces.indices();
         let inv_sigma = T::of(1.0 / self.sigma_px);
         let Inputs { setups, hits, colors, grad } = *inputs;
-        let (acc_pos, acc_col) = acc.split_at_mut(nv * 3);
+        let (acc_pos, acc_col) = acc.split_at_mut(if want.positions { nv * 3 } else { 0 });
         let setups = &setups[b];
         let colors = &colors[b * nv * c..(b + 1) * nv * c];
         let mut layers = Vec::with_capacity(k);
@@ -361,37 +364,43 @@ impl LayeredOp {
                     for ch in 0..c {
                         ck[ch] = interpolate(&a, &smp.bc, ch);
                     }
-                    let mut contrast = T::ZERO;
-                    for ch in 0..c {
-                        contrast += g[ch] * (ck[ch] - behind[ch]);
-                    }
-                    let g_alpha = layer.trans * (contrast + g[c] * rest);
-                    let mut corner = [[T::ZERO; 2]; 3];
-                    if !smp.inside {
-                        // α = exp(−d²/σ): dα/dd² = −α/σ (0 inside, where α ≡ 1).
-                        add_d2_grad(smp.edge, smp.t, smp.q, px, py, -g_alpha * layer.alpha * inv_sigma, &mut corner);
-                    }
                     // Colour: c_k = Σ b̂_i a_i.
                     let wgt = layer.trans * layer.alpha;
-                    for j in 0..3 {
-                        g_bc[j] = T::ZERO;
-                    }
                     for ch in 0..c {
                         wg[ch] = wgt * g[ch];
                     }
-                    for (j, (&vi, a)) in tri.iter().zip(a).enumerate() {
-                        let dst = row_mut::<T, C>(acc_col, vi, c);
-                        let bj = smp.bc[j];
-                        for ch in 0..c {
-                            dst[ch] += bj * wg[ch];
-                            g_bc[j] += wg[ch] * a[ch];
+                    if want.colors {
+                        for (&vi, &bj) in tri.iter().zip(&smp.bc) {
+                            let dst = row_mut::<T, C>(acc_col, vi, c);
+                            for ch in 0..c {
+                                dst[ch] += bj * wg[ch];
+                            }
                         }
                     }
-                    add_bary_grad(f, &smp, g_bc, &mut corner);
-                    for (cg, &vi) in corner.iter().zip(tri) {
-                        let dst = row_mut::<T, 3>(acc_pos, vi, 3);
-                        dst[0] += cg[0];
-                        dst[1] += cg[1];
+                    if want.positions {
+                        let mut contrast = T::ZERO;
+                        for ch in 0..c {
+                            contrast += g[ch] * (ck[ch] - behind[ch]);
+                        }
+                        let g_alpha = layer.trans * (contrast + g[c] * rest);
+                        let mut corner = [[T::ZERO; 2]; 3];
+                        if !smp.inside {
+                            // α = exp(−d²/σ): dα/dd² = −α/σ (0 inside, where α ≡ 1).
+                            let scale = -g_alpha * layer.alpha * inv_sigma;
+                            add_d2_grad(smp.edge, smp.t, smp.q, px, py, scale, &mut corner);
+                        }
+                        for (j, a) in a.iter().enumerate() {
+                            g_bc[j] = T::ZERO;
+                            for ch in 0..c {
+                                g_bc[j] += wg[ch] * a[ch];
+                            }
+                        }
+                        add_bary_grad(f, &smp, g_bc, &mut corner);
+                        for (cg, &vi) in corner.iter().zip(tri) {
+                            let dst = row_mut::<T, 3>(acc_pos, vi, 3);
+                            dst[0] += cg[0];
+                            dst[1] += cg[1];
+                        }
                     }
                     for ch in 0..c {
                         behind[ch] = layer.alpha * ck[ch] + (T::ONE - layer.alpha) * behind[ch];
@@ -400,6 +409,20 @@ impl LayeredOp {
                 }
             }
         }
+    }
+}
+
+/// Which gradients the backward pass computes.
+#[derive(Clone, Copy, Debug)]
+struct Wanted {
+    positions: bool,
+    colors: bool,
+}
+
+impl Wanted {
+    /// Values per mesh of the wanted gradients (`V · 3` positions, `V · C` colours).
+    fn len(self, nv: usize, c: usize) -> usize {
+        (if self.positions { nv * 3 } else { 0 }) + if self.colors { nv * c } else { 0 }
     }
 }
 
@@ -448,25 +471,33 @@ impl CustomOp2 for LayeredOp {
         grad_res: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
         let (b, nv, c) = (self.frags.batch, self.frags.faces.num_vertices(), self.channels);
+        // Only what the graph needs: a constant input (no variable upstream) gets no
+        // gradient, and its share of the work is skipped (constant colours are the common
+        // case: shape fitting renders fixed features).
+        let want = Wanted { positions: verts.track_op(), colors: colors.track_op() };
+        if !want.positions && !want.colors {
+            return Ok((None, None));
+        }
         fn run<T: Cached>(
             op: &LayeredOp,
             verts: &Tensor,
             colors: &Tensor,
             grad: &Tensor,
+            want: Wanted,
         ) -> candle_core::Result<Vec<T>> {
             with_values::<T, _>(verts, |v| {
-                with_values::<T, _>(colors, |c| with_values::<T, _>(grad, |g| op.backward(v, c, g)))
+                with_values::<T, _>(colors, |c| with_values::<T, _>(grad, |g| op.backward(v, c, g, want)))
             })?
             .and_then(|r| r)
         }
+        let len = want.len(nv, c);
         let both = match verts.dtype() {
-            DType::F64 => {
-                Tensor::from_vec(run::<f64>(self, verts, colors, grad_res)?, (b, nv * (3 + c)), verts.device())?
-            }
-            _ => Tensor::from_vec(run::<f32>(self, verts, colors, grad_res)?, (b, nv * (3 + c)), verts.device())?,
+            DType::F64 => Tensor::from_vec(run::<f64>(self, verts, colors, grad_res, want)?, (b, len), verts.device())?,
+            _ => Tensor::from_vec(run::<f32>(self, verts, colors, grad_res, want)?, (b, len), verts.device())?,
         };
-        let g_pos = both.narrow(1, 0, nv * 3)?.reshape((b, nv, 3))?;
-        let g_col = both.narrow(1, nv * 3, nv * c)?.reshape((b, nv, c))?;
-        Ok((Some(g_pos), Some(g_col)))
+        let pos_len = if want.positions { nv * 3 } else { 0 };
+        let g_pos = want.positions.then(|| both.narrow(1, 0, nv * 3)?.reshape((b, nv, 3))).transpose()?;
+        let g_col = want.colors.then(|| both.narrow(1, pos_len, nv * c)?.reshape((b, nv, c))).transpose()?;
+        Ok((g_pos, g_col))
     }
 }
