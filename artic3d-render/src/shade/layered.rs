@@ -28,7 +28,9 @@ use crate::real::Real;
 ///
 /// `colors` is `[B, V, C]` (any C ≥ 1: RGB, features, part one-hots), `background` has C
 /// values (one colour for the batch) or B·C values (one per mesh) and gets no gradient.
-/// Gradients flow to `screen_verts` (x, y) and `colors`.
+/// Gradients flow to `screen_verts` (x, y) and `colors`, to each only when it depends on a
+/// variable: the backward pass skips the work for a constant input (fixed colours, as when
+/// rendering fixed features to fit a shape, cost about a tenth less).
 ///
 /// # Errors
 /// A bad sigma, shape or dtype, or non-finite colours.
