@@ -98,7 +98,7 @@ impl_fragment_key!(u64, u32);
 impl_fragment_key!(u128, u64);
 
 macro_rules! impl_real {
-    ($t:ty, $packed:ty) => {
+    ($t:ty, $packed:ty, $exp:path) => {
         impl Real for $t {
             type Packed = $packed;
             const ZERO: Self = 0.0;
@@ -113,7 +113,7 @@ macro_rules! impl_real {
             }
             #[inline]
             fn exp(self) -> Self {
-                <$t>::exp(self)
+                $exp(self)
             }
             #[inline]
             fn sqrt(self) -> Self {
@@ -142,5 +142,70 @@ macro_rules! impl_real {
         }
     };
 }
-impl_real!(f32, u64);
-impl_real!(f64, u128);
+impl_real!(f32, u64, exp_f32);
+impl_real!(f64, u128, f64::exp);
+
+/// `e^x` in `f32`, inline: within 2 ulp of the correctly rounded value for
+/// −87.3 ≤ x ≤ 88; 0 below (where `f32::exp` returns subnormals under 1.2e-38) and `e^88`
+/// (≈ 1.65e38, finite) above. NaN-free input assumed.
+///
+/// The shaders' occupancies and sigmoids call it for every fragment; `f32::exp` is a libm
+/// call (about 30 instructions with the call, not inlined), this is 20 with no call. The
+/// `f64` kernels (the finite-difference checks) keep `f64::exp`.
+#[inline]
+fn exp_f32(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    // ln 2 split so that n · LN2_HI is exact for |n| ≤ 128 (Cody–Waite).
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    // 1.5 · 2²³: adding it rounds to an integer in the low mantissa bits.
+    const ROUND: f32 = 12_582_912.0;
+    if x < -87.336_55 {
+        return 0.0;
+    }
+    let x = x.min(88.0);
+    // n = round(x / ln 2), as a float and as an integer, without a float → int conversion.
+    let shifted = x * LOG2E + ROUND;
+    let n = shifted - ROUND;
+    let n_int = shifted.to_bits() as i32 - ROUND.to_bits() as i32;
+    // r in [−ln 2 / 2, ln 2 / 2]; e^r by its Taylor series to r⁷ (truncation < 4e-9).
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    // 2ⁿ from its exponent bits (n ∈ [−126, 127] here).
+    p * f32::from_bits(((n_int + 127) as u32) << 23)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Relative error against `f64::exp`, in units of `f32::EPSILON` (2⁻²³).
+    fn ulps(x: f32) -> f64 {
+        let exact = f64::from(x).exp();
+        (f64::from(exp_f32(x)) - exact).abs() / exact / f64::from(f32::EPSILON)
+    }
+
+    #[test]
+    fn exp_f32_is_within_two_ulp_over_its_range() {
+        let worst = (0..=2_000_000)
+            .map(|i| -87.3 + (88.0 + 87.3) * f64::from(i) / 2e6)
+            .map(|x| ulps(x as f32))
+            .fold(0.0, f64::max);
+        assert!(worst <= 2.0, "worst error {worst:.2} ulp");
+        // The occupancies' range, densely.
+        let worst = (0..=1_000_000).map(|i| ulps(-10.0 * i as f32 / 1e6)).fold(0.0, f64::max);
+        assert!(worst <= 2.0, "worst error on [-10, 0]: {worst:.2} ulp");
+        assert_eq!(exp_f32(0.0), 1.0);
+    }
+
+    #[test]
+    fn exp_f32_saturates_outside_its_range() {
+        assert_eq!(exp_f32(-88.0), 0.0);
+        assert_eq!(exp_f32(-1e30), 0.0);
+        assert!(exp_f32(100.0).is_finite() && exp_f32(100.0) > 1e38);
+        assert!(exp_f32(-87.3) > 0.0);
+    }
+}
