@@ -364,8 +364,9 @@ fn rasterize_t<T: Cached>(
         stop_at_opaque: s.stop_at_opaque,
     };
     let per_image = s.width * s.height * s.faces_per_pixel;
+    let pixels = s.width * s.height;
     // All EMPTY: the kernel writes only the used slots.
-    let mut slots = Slots::new(batch * s.width * s.height, s.faces_per_pixel);
+    let mut slots = Slots::new(batch * pixels, s.faces_per_pixel);
     let stride = faces.num_vertices() * 3;
     let setups: Setups<T> = (0..batch)
         .map(|b| {
@@ -374,7 +375,6 @@ fn rasterize_t<T: Cached>(
         .collect();
     let mut dists = T::dist_pool().take(batch * per_image, T::ZERO);
     let mut edges = EDGES.take(batch * per_image, 0);
-    let pixels = s.width * s.height;
     let (ids, counts) = slots.parts_mut();
     ids.par_chunks_mut(per_image)
         .zip(dists.par_chunks_mut(per_image))

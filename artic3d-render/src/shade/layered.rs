@@ -97,7 +97,7 @@ struct LayeredOp {
 /// One visible fragment of a pixel, as the backward pass's back-to-front sweep needs it: which
 /// of the pixel's slots it is, its occupancy and the transmittance in front of it. The sweep
 /// evaluates the face at the pixel itself (a whole [`Sample`] per layer, built in the first
-/// pass and copied into a list, had cost a quarter of the backward's time).
+/// pass and copied into a list, had cost 3 M more instructions a backward at 20k faces).
 #[derive(Clone, Copy)]
 struct Layer<T> {
     slot: usize,
@@ -323,7 +323,7 @@ impl LayeredOp {
         let faces = fr.faces.indices();
         let inv_sigma = T::of(1.0 / self.sigma_px);
         let Inputs { setups, hits, colors, grad } = *inputs;
-        let (acc_pos, acc_col) = acc.split_at_mut(if want.positions { nv * 3 } else { 0 });
+        let (acc_pos, acc_col) = acc.split_at_mut(want.positions_len(nv));
         let setups = &setups[b];
         let colors = &colors[b * nv * c..(b + 1) * nv * c];
         let mut layers = Vec::with_capacity(k);
@@ -422,9 +422,15 @@ struct Wanted {
 }
 
 impl Wanted {
+    /// Values per mesh of the position gradients: `V · 3` if wanted, else none (the colour
+    /// gradients start there).
+    fn positions_len(self, nv: usize) -> usize {
+        if self.positions { nv * 3 } else { 0 }
+    }
+
     /// Values per mesh of the wanted gradients (`V · 3` positions, `V · C` colours).
     fn len(self, nv: usize, c: usize) -> usize {
-        (if self.positions { nv * 3 } else { 0 }) + if self.colors { nv * c } else { 0 }
+        self.positions_len(nv) + if self.colors { nv * c } else { 0 }
     }
 }
 
@@ -497,8 +503,8 @@ impl CustomOp2 for LayeredOp {
             DType::F64 => Tensor::from_vec(run::<f64>(self, verts, colors, grad_res, want)?, (b, len), verts.device())?,
             _ => Tensor::from_vec(run::<f32>(self, verts, colors, grad_res, want)?, (b, len), verts.device())?,
         };
-        let pos_len = if want.positions { nv * 3 } else { 0 };
-        let g_pos = want.positions.then(|| both.narrow(1, 0, nv * 3)?.reshape((b, nv, 3))).transpose()?;
+        let pos_len = want.positions_len(nv);
+        let g_pos = want.positions.then(|| both.narrow(1, 0, pos_len)?.reshape((b, nv, 3))).transpose()?;
         let g_col = want.colors.then(|| both.narrow(1, pos_len, nv * c)?.reshape((b, nv, c))).transpose()?;
         Ok((g_pos, g_col))
     }
