@@ -14,8 +14,19 @@ mod common;
 
 use common::{bin, root};
 
+/// The random-weight CLIP parity fixtures in `../shared/fixtures/parity`. Like the parity
+/// and manifest tests of `artic3d-diffusion`, this test needs them, and says so plainly when
+/// they are missing.
 fn fixtures() -> PathBuf {
-    root().join("../shared/fixtures/parity")
+    let dir = root().join("../shared/fixtures/parity");
+    for case in ["clip_vision", "clip_text_proj", "tokenizer"] {
+        assert!(
+            dir.join(case).is_dir(),
+            "CLIP parity fixtures not found: {} has no `{case}` (check the project out beside `../shared`)",
+            dir.display()
+        );
+    }
+    dir
 }
 
 fn tiny_clip(dir: &Path) {
