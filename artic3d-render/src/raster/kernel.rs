@@ -67,36 +67,38 @@ pub(crate) struct Bins {
 /// (face order within a bucket): linear time, sequential memory access.
 pub(crate) fn bin_faces<T: Real>(setups: &[Option<FaceSetup<T>>], height: usize, order: &mut Vec<Binned>) -> Bins {
     let bands = height.div_ceil(BAND_ROWS);
-    // One pass over the setups: each face's depth key, id and band range.
+    // One pass over the setups, in parallel (it reads every setup, megabytes at 20k faces):
+    // each face's depth key, id and band range; skipped faces get a placeholder.
     order.clear();
-    order.extend(setups.iter().enumerate().filter_map(|(id, s)| {
-        s.as_ref().map(|f| Binned {
+    order.par_extend(setups.par_iter().enumerate().with_min_len(BIN_SPAN).map(|(id, s)| match s {
+        Some(f) => Binned {
             key: (f.zmin + T::ZERO).order_key(),
             zmin: f.zmin.f64(),
             id: id as u32,
             bands: [(f.bbox[2] as usize / BAND_ROWS) as u32, (f.bbox[3] as usize / BAND_ROWS) as u32],
-        })
+        },
+        None => Binned { id: EMPTY, ..Binned::default() },
     }));
-    let (lo, hi) =
-        order.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), e| (lo.min(e.zmin), hi.max(e.zmin)));
+    let live = || order.iter().enumerate().filter(|(_, e)| e.id != EMPTY);
+    let (lo, hi) = live().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (_, e)| (lo.min(e.zmin), hi.max(e.zmin)));
     let scale = if hi > lo { (DEPTH_BUCKETS - 1) as f64 / (hi - lo) } else { 0.0 };
     // Finite depths (checked on input), so the bucket is in range.
     let bucket = |e: &Binned| (((e.zmin - lo) * scale) as usize).min(DEPTH_BUCKETS - 1);
     let mut starts = vec![0usize; DEPTH_BUCKETS + 1];
-    for e in order.iter() {
+    for (_, e) in live() {
         starts[bucket(e) + 1] += 1;
     }
     for i in 1..=DEPTH_BUCKETS {
         starts[i] += starts[i - 1];
     }
-    let mut sorted = vec![0u32; order.len()];
-    for (i, e) in order.iter().enumerate() {
+    let mut sorted = vec![0u32; starts[DEPTH_BUCKETS]];
+    for (i, e) in live() {
         let b = bucket(e);
         sorted[starts[b]] = i as u32;
         starts[b] += 1;
     }
     let mut counts = vec![0usize; bands + 1];
-    for e in order.iter() {
+    for (_, e) in live() {
         for band in e.bands[0]..=e.bands[1] {
             counts[band as usize + 1] += 1;
         }
@@ -115,6 +117,9 @@ pub(crate) fn bin_faces<T: Real>(setups: &[Option<FaceSetup<T>>], height: usize,
     }
     Bins { offsets: counts, faces }
 }
+
+/// Setups per parallel task in the binning's first pass.
+const BIN_SPAN: usize = 4096;
 
 /// Depth buckets of the face order ([`bin_faces`]).
 const DEPTH_BUCKETS: usize = 4096;

@@ -3,8 +3,11 @@
 //! Unused slots hold [`EMPTY`]. Rather than filling the whole buffer on every call (8 MB at
 //! 512² with K = 8, most of it empty pixels), the pooled id buffers are kept all-`EMPTY`
 //! while released: the kernel writes only each pixel's used slots, and dropping the slots
-//! writes `EMPTY` back into exactly those (read off the counts) before the buffer returns
-//! to its pool.
+//! writes `EMPTY` back over them (found from the counts; per run of pixels one fill from
+//! the first used slot to the last, over slots that are `EMPTY` already in between) before
+//! the buffer returns to its pool.
+
+use rayon::prelude::*;
 
 use super::kernel::EMPTY;
 use crate::pool::{Pool, Recycled};
@@ -62,13 +65,27 @@ impl Drop for Slots {
 }
 
 /// Writes `EMPTY` into the used slots of every pixel (its first `counts[pixel]`, at most `k`:
-/// a broken count cannot reach into the next pixel).
+/// a broken count cannot reach past the last pixel).
+///
+/// In parallel over runs of [`RESET_RUN`] pixels, and per run one fill from its first to its
+/// last used pixel: the slots in between that were not used are `EMPTY` already, so filling
+/// them too changes nothing, and one long fill is far cheaper than a short one per pixel
+/// (this ran on the calling thread alone, about 0.5 ms a call at 512², K 8).
 fn reset_used(ids: &mut [u32], counts: &[u8], k: usize) {
-    for (pixel, &n) in counts.iter().enumerate().filter(|&(_, &n)| n > 0) {
-        let start = pixel * k;
-        ids[start..start + usize::from(n).min(k)].fill(EMPTY);
+    if k == 0 {
+        return;
     }
+    ids.par_chunks_mut(RESET_RUN * k).zip(counts.par_chunks(RESET_RUN)).for_each(|(ids, counts)| {
+        let used = |(_, n): &(usize, &u8)| **n > 0;
+        let Some((first, _)) = counts.iter().enumerate().find(used) else { return };
+        let (last, &n) = counts.iter().enumerate().rev().find(used).unwrap_or((first, &0));
+        let end = (last * k + usize::from(n).min(k)).min(ids.len());
+        ids[first * k..end].fill(EMPTY);
+    });
 }
+
+/// Pixels per parallel task of [`reset_used`].
+const RESET_RUN: usize = 1024;
 
 #[cfg(test)]
 mod tests {
@@ -83,6 +100,24 @@ mod tests {
         counts[1] = 2;
         ids[15..18].copy_from_slice(&[4, 5, 6]);
         counts[5] = 3;
+        reset_used(&mut ids, &counts, k);
+        assert!(ids.iter().all(|&i| i == EMPTY));
+    }
+
+    #[test]
+    fn resetting_runs_of_pixels_leaves_every_slot_empty() {
+        // Several parallel runs, used pixels scattered with gaps and at both ends, counts
+        // from 1 to k (and one broken count above k, which must not reach the next pixel).
+        let (k, pixels) = (4, 3 * RESET_RUN + 17);
+        let mut ids = vec![EMPTY; pixels * k];
+        let mut counts = vec![0u8; pixels];
+        for pixel in (0..pixels).filter(|p| p % 7 == 0 || p % 11 == 3 || *p == pixels - 1) {
+            let n = 1 + pixel % k;
+            counts[pixel] = n as u8;
+            ids[pixel * k..pixel * k + n].fill(pixel as u32);
+        }
+        counts[RESET_RUN - 1] = 200;
+        ids[(RESET_RUN - 1) * k..RESET_RUN * k].fill(1);
         reset_used(&mut ids, &counts, k);
         assert!(ids.iter().all(|&i| i == EMPTY));
     }

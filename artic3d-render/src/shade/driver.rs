@@ -26,6 +26,18 @@ where
     });
 }
 
+/// `n` zeros, written by the rayon threads in parallel: a shader's output image is
+/// megabytes (4 MB for RGBA at 512²), and zeroing it on the calling thread alone kept the
+/// other thread idle for the whole fill.
+pub(crate) fn zeroed<T: Real>(n: usize) -> Vec<T> {
+    let mut out = Vec::with_capacity(n);
+    out.par_extend(rayon::iter::repeat_n(T::ZERO, n).with_min_len(ZERO_SPAN));
+    out
+}
+
+/// Values per parallel task when zeroing an output ([`zeroed`]).
+const ZERO_SPAN: usize = 1 << 16;
+
 /// Number of gradient buffers per image in the backward pass: fixed by the batch size only,
 /// so the summation order never depends on the thread count.
 fn chunks_per_image(batch: usize) -> usize {

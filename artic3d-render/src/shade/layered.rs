@@ -6,7 +6,7 @@ use std::ops::Range;
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, DType, Layout, Shape, Tensor};
 
-use super::driver::{accumulate, for_each_band, storage_slice, with_values};
+use super::driver::{accumulate, for_each_band, storage_slice, with_values, zeroed};
 use super::silhouette::check_sigma;
 use crate::error::{RenderError, Result};
 use crate::pool::Recycled;
@@ -214,7 +214,7 @@ impl LayeredOp {
         let (h, w, c) = (fr.settings.height, fr.settings.width, self.channels_for::<C>());
         let all = fr.all_setups(verts);
         let inputs = Inputs { setups: &all.setups, hits: all.hits(), colors, grad: &[] };
-        let mut out = vec![T::ZERO; fr.batch * h * w * (c + 1)];
+        let mut out = zeroed(fr.batch * h * w * (c + 1));
         for_each_band(&mut out, h, w, c + 1, |b, y0, rows| self.forward_band::<T, C>(&inputs, b, y0, rows));
         out
     }

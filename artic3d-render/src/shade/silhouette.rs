@@ -3,7 +3,7 @@
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp1, DType, Layout, Shape, Tensor};
 
-use super::driver::{accumulate, for_each_band, storage_slice, with_values};
+use super::driver::{accumulate, for_each_band, storage_slice, with_values, zeroed};
 use crate::error::{RenderError, Result};
 use crate::raster::geometry::{add_d2_grad, edge_hit, inside_and_d2, segment};
 use crate::raster::input::{check_vertex_shape, float_dtype};
@@ -67,7 +67,7 @@ impl SilhouetteOp {
         let all = fr.all_setups(verts);
         let setups = &all.setups;
         let dists = all.dists();
-        let mut out = vec![T::ZERO; fr.batch * h * w];
+        let mut out = zeroed(fr.batch * h * w);
         for_each_band(&mut out, h, w, 1, |b, y0, rows| {
             let setups = &setups[b];
             for (r, out_row) in rows.chunks_exact_mut(w).enumerate() {
