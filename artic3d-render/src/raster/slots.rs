@@ -76,10 +76,9 @@ fn reset_used(ids: &mut [u32], counts: &[u8], k: usize) {
         return;
     }
     ids.par_chunks_mut(RESET_RUN * k).zip(counts.par_chunks(RESET_RUN)).for_each(|(ids, counts)| {
-        let used = |(_, n): &(usize, &u8)| **n > 0;
-        let Some((first, _)) = counts.iter().enumerate().find(used) else { return };
-        let (last, &n) = counts.iter().enumerate().rev().find(used).unwrap_or((first, &0));
-        let end = (last * k + usize::from(n).min(k)).min(ids.len());
+        let Some(first) = counts.iter().position(|&n| n > 0) else { return };
+        let last = counts.iter().rposition(|&n| n > 0).unwrap_or(first);
+        let end = (last * k + usize::from(counts[last]).min(k)).min(ids.len());
         ids[first * k..end].fill(EMPTY);
     });
 }
