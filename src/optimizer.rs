@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-use artic3d_core::{CoreError, Hooks, InputImage, Progress, ReconstructConfig, Reconstruction, read_collection};
+use artic3d_core::{CoreError, Hooks, ImageSet, Progress, ReconstructConfig, Reconstruction};
 use artic3d_skeleton::Skeleton;
 use artic3d_skeleton::discover::{Discovery, DiscoveryConfig};
 use candle_core::Device;
@@ -31,7 +31,7 @@ pub type ProgressFn = Arc<dyn Fn(&Progress<'_>) + Send + Sync>;
 pub struct OptimizerBuilder {
     images: Option<PathBuf>,
     masks: Option<PathBuf>,
-    inputs: Option<Vec<InputImage>>,
+    inputs: Option<ImageSet>,
     skeleton: Option<Skeleton>,
     skeleton_file: Option<PathBuf>,
     reference: Option<String>,
@@ -45,7 +45,7 @@ pub struct OptimizerBuilder {
 
 /// A configured reconstruction, ready to [`Optimizer::run`].
 pub struct Optimizer {
-    inputs: Vec<InputImage>,
+    inputs: ImageSet,
     skeleton: Skeleton,
     discovery: Option<Discovery>,
     config: ReconstructConfig,
@@ -77,7 +77,7 @@ impl Optimizer {
     }
 
     /// The loaded images.
-    pub fn inputs(&self) -> &[InputImage] {
+    pub fn inputs(&self) -> &ImageSet {
         &self.inputs
     }
 
@@ -116,7 +116,7 @@ impl OptimizerBuilder {
     }
 
     /// Images already in memory (instead of [`OptimizerBuilder::images`]).
-    pub fn inputs(mut self, inputs: Vec<InputImage>) -> Self {
+    pub fn inputs(mut self, inputs: ImageSet) -> Self {
         self.inputs = Some(inputs);
         self
     }
@@ -188,7 +188,7 @@ impl OptimizerBuilder {
                 let masks = self.masks.as_ref().ok_or_else(|| {
                     CoreError::Input("masks are required (automatic DINO masks are not implemented yet)".into())
                 })?;
-                read_collection(dir, masks)?
+                ImageSet::read(dir, masks)?
             }
             (None, None) => return Err(CoreError::Input("no images given".into())),
         };

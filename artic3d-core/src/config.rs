@@ -1,5 +1,7 @@
 //! Plain, serialisable configurations: the stage schedule of spec §9 and two presets.
 
+use std::collections::BTreeMap;
+
 use serde::{Deserialize, Serialize};
 
 /// A group of trainable parameters.
@@ -20,29 +22,120 @@ pub enum Variable {
     Texture,
 }
 
-/// Loss weights of one stage (0 = not used). Field names are the reference's loss names.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-#[allow(missing_docs)]
-pub struct LossWeights {
-    pub feat: f64,
-    pub sil: f64,
-    pub part_cent: f64,
-    pub can_prior: f64,
-    pub global_prior: f64,
-    pub pose_prior: f64,
-    pub shape_prior: f64,
-    pub instance: f64,
-    pub lap: f64,
-    pub norm: f64,
-    pub inflat: f64,
-    pub text: f64,
-    pub text_init: f64,
+/// A loss term of spec §8, by the reference's name. The declaration order is the order in
+/// which a step evaluates and sums the terms of its stage table.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Loss {
+    /// Soft-silhouette L2 against the mask (§8.2).
+    Sil,
+    /// Semantic consistency between image cells and surface points (§8.1).
+    Feat,
+    /// Canonical-pose symmetry of the joints (§8.4).
+    CanPrior,
+    /// Global rotation prior (§8.5).
+    GlobalPrior,
+    /// Pose prior on the bone rotations (§8.6).
+    PosePrior,
+    /// Instance deformation against the shared one (§8.9).
+    Instance,
+    /// Laplacian smoothness of the regulariser mesh (§8.10).
+    Lap,
+    /// Normal consistency of the regulariser mesh (§8.11).
+    Norm,
+    /// Shape prior on the full MLP deformation (§8.7).
+    ShapePrior,
+    /// Inflation of the first part's surface (§8.12).
+    Inflat,
+    /// Texture initialisation from the image's colours (§8.13).
+    TextInit,
+    /// Rendered texture against the image (§8.13).
+    Text,
 }
 
-/// One optimisation stage (one `optimize` call of the reference).
+/// The loss table of one stage: a weight per named term (absent = not used). In TOML a
+/// table such as `{ sil = 0.05, feat = 1.0 }`; an unknown name is an error.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct LossWeights(BTreeMap<Loss, f64>);
+
+impl LossWeights {
+    /// A table from `(term, weight)` pairs.
+    ///
+    /// ```
+    /// use artic3d_core::{Loss, LossWeights};
+    /// let w = LossWeights::of(&[(Loss::Sil, 0.05), (Loss::Feat, 1.0)]);
+    /// assert_eq!(w.get(Loss::Sil), 0.05);
+    /// assert_eq!(w.get(Loss::Lap), 0.0);
+    /// ```
+    pub fn of(terms: &[(Loss, f64)]) -> Self {
+        Self(terms.iter().copied().collect())
+    }
+
+    /// The weight of `term` (0 when absent).
+    pub fn get(&self, term: Loss) -> f64 {
+        self.0.get(&term).copied().unwrap_or(0.0)
+    }
+
+    /// Sets the weight of `term` (0 removes it).
+    pub fn set(&mut self, term: Loss, weight: f64) {
+        if weight == 0.0 {
+            self.0.remove(&term);
+        } else {
+            self.0.insert(term, weight);
+        }
+    }
+
+    /// Whether `term` has a non-zero weight.
+    pub fn uses(&self, term: Loss) -> bool {
+        self.get(term) != 0.0
+    }
+
+    /// The terms with a non-zero weight, in evaluation order.
+    pub fn terms(&self) -> impl Iterator<Item = (Loss, f64)> + '_ {
+        self.0.iter().filter(|(_, w)| **w != 0.0).map(|(l, w)| (*l, *w))
+    }
+}
+
+/// The σ decay of a stage (the reference's stage A): from iteration `after · iters` on,
+/// every `every` iterations (never at iteration 0) σ ← max(`floor`, `factor` · σ).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
+pub struct SigmaDecay {
+    /// Period in iterations.
+    pub every: usize,
+    /// Fraction of the stage's iterations before the first decay.
+    pub after: f64,
+    /// Multiplier per decay.
+    pub factor: f64,
+    /// Smallest σ.
+    pub floor: f64,
+}
+
+impl Default for SigmaDecay {
+    /// The reference's stage A: ×0.1 every 30 iterations in the second half, down to 1e-7.
+    fn default() -> Self {
+        Self { every: 30, after: 0.5, factor: 0.1, floor: 1e-7 }
+    }
+}
+
+impl SigmaDecay {
+    /// σ at iteration `j` of an `iters`-iteration stage, given σ at `j − 1`.
+    pub fn step(&self, sigma: f64, j: usize, iters: usize) -> f64 {
+        let first = (iters as f64 * self.after) as usize;
+        if self.every > 0 && j > 0 && j % self.every == 0 && j >= first {
+            (sigma * self.factor).max(self.floor)
+        } else {
+            sigma
+        }
+    }
+}
+
+/// One optimisation stage (one `optimize` call of the reference) as a table: what trains,
+/// for how long, at which resolution and σ, and which loss terms with which weights.
+/// [`crate::run_stage`] runs any such table.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct StageConfig {
     /// Short name (`G`, `P1`, …, `I3`).
     pub name: String,
@@ -62,8 +155,8 @@ pub struct StageConfig {
     pub w_xy: f64,
     /// σ (NDC²) of the soft renderers.
     pub sigma: f64,
-    /// σ decay ×0.1 every 30 iterations in the second half (stage A).
-    pub sigma_decay: bool,
+    /// σ decay during the stage (`None`: σ stays constant).
+    pub sigma_decay: Option<SigmaDecay>,
     /// Loss weights.
     pub weights: LossWeights,
 }
@@ -80,7 +173,7 @@ impl Default for StageConfig {
             deform: false,
             w_xy: 2.0,
             sigma: 1e-4,
-            sigma_decay: false,
+            sigma_decay: None,
             weights: LossWeights::default(),
         }
     }
@@ -91,7 +184,7 @@ impl Default for StageConfig {
 /// the global stage (plus a silhouette term of weight `sil`) runs `iters` iterations on
 /// all of them at `size` pixels, and the best hard-silhouette IoU wins.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct AzimuthSearch {
     /// Number of candidate azimuths per image (0 disables the search).
     pub candidates: usize,
@@ -125,7 +218,7 @@ impl Default for AzimuthSearch {
 /// Everything a reconstruction needs besides its inputs. Every field has a default (the
 /// `fast` preset); [`ReconstructConfig::paper`] gives the reference's numbers.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct ReconstructConfig {
     /// Working (render and optimisation) side in pixels.
     pub size: usize,
@@ -162,43 +255,28 @@ impl Default for ReconstructConfig {
     }
 }
 
-fn w(f: impl FnOnce(&mut LossWeights)) -> LossWeights {
-    let mut l = LossWeights::default();
-    f(&mut l);
-    l
-}
-
 /// The joint schedule of spec §9.1 with iteration counts multiplied by `scale`.
 fn joint_schedule(scale: f64) -> Vec<StageConfig> {
     use Variable::*;
     let it = |n: usize| ((n as f64 * scale).round() as usize).max(1);
-    let pose_w = || {
-        w(|l| {
-            l.feat = 1.0;
-            l.global_prior = 0.01;
-            l.can_prior = 0.1;
-            l.pose_prior = 0.01;
-        })
-    };
-    let base_w = || {
-        let mut l = pose_w();
-        l.sil = 0.05;
-        l
-    };
+    use Loss::*;
+    let pose_w = LossWeights::of(&[(Feat, 1.0), (GlobalPrior, 0.01), (CanPrior, 0.1), (PosePrior, 0.01)]);
+    let base_w = LossWeights::of(&[(Feat, 1.0), (GlobalPrior, 0.01), (CanPrior, 0.1), (PosePrior, 0.01), (Sil, 0.05)]);
     let shape_w = |global: bool| {
-        w(|l| {
-            l.feat = 1.0;
-            l.pose_prior = 0.01;
-            l.sil = 0.1;
-            l.shape_prior = 0.2;
-            l.lap = 0.02;
-            l.norm = 0.02;
-            l.inflat = 1e-4;
-            if global {
-                l.global_prior = 0.01;
-                l.can_prior = 0.1;
-            }
-        })
+        let mut l = LossWeights::of(&[
+            (Feat, 1.0),
+            (PosePrior, 0.01),
+            (Sil, 0.1),
+            (ShapePrior, 0.2),
+            (Lap, 0.02),
+            (Norm, 0.02),
+            (Inflat, 1e-4),
+        ]);
+        if global {
+            l.set(GlobalPrior, 0.01);
+            l.set(CanPrior, 0.1);
+        }
+        l
     };
     let st = |name: &str, vars: Vec<Variable>, iters, lr, level, mesh_level, deform, w_xy, weights| StageConfig {
         name: name.into(),
@@ -210,17 +288,25 @@ fn joint_schedule(scale: f64) -> Vec<StageConfig> {
         deform,
         w_xy,
         sigma: 1e-4,
-        sigma_decay: false,
+        sigma_decay: None,
         weights,
     };
-    let g = w(|l| {
-        l.feat = 0.5;
-        l.part_cent = 0.5;
-        l.global_prior = 0.5;
-    });
+    // The reference's G also weighs `part_cent` 0.5; that term needs DINO part clusters and
+    // is not in this table until they exist.
+    let g = LossWeights::of(&[(Feat, 0.5), (GlobalPrior, 0.5)]);
     let mut v = vec![st("G", vec![GlobalPose], it(100), 0.05, 0, 2, false, 2.0, g)];
     for (i, lev) in [1, 2, 3].iter().enumerate() {
-        v.push(st(&format!("P{}", i + 1), vec![GlobalPose, BoneRot], it(100), 0.05, *lev, 2, false, 2.0, pose_w()));
+        v.push(st(
+            &format!("P{}", i + 1),
+            vec![GlobalPose, BoneRot],
+            it(100),
+            0.05,
+            *lev,
+            2,
+            false,
+            2.0,
+            pose_w.clone(),
+        ));
     }
     for (i, lev) in [1, 2, 3].iter().enumerate() {
         v.push(st(
@@ -232,12 +318,12 @@ fn joint_schedule(scale: f64) -> Vec<StageConfig> {
             2,
             false,
             2.0,
-            base_w(),
+            base_w.clone(),
         ));
     }
     v.push(st("S", vec![PartCodes, Mlp], it(100), 5e-3, 3, 2, true, 1.0, shape_w(false)));
     let mut a = st("A", vec![GlobalPose, BoneRot, PartCodes, Mlp], it(300), 5e-3, 3, 3, true, 1.0, shape_w(true));
-    a.sigma_decay = true;
+    a.sigma_decay = Some(SigmaDecay::default());
     v.push(a);
     v
 }
@@ -256,12 +342,7 @@ fn instance_schedule(scale: f64, texture_level: u32, joint_level: u32) -> Vec<St
             mesh_level: 3,
             deform: true,
             sigma: 1e-5,
-            weights: w(|l| {
-                l.sil = 0.05;
-                l.instance = 0.1;
-                l.lap = 0.1;
-                l.norm = 0.1;
-            }),
+            weights: LossWeights::of(&[(Loss::Sil, 0.05), (Loss::Instance, 0.1), (Loss::Lap, 0.1), (Loss::Norm, 0.1)]),
             ..Default::default()
         },
         StageConfig {
@@ -272,7 +353,7 @@ fn instance_schedule(scale: f64, texture_level: u32, joint_level: u32) -> Vec<St
             mesh_level: texture_level,
             deform: true,
             sigma: 1e-5,
-            weights: w(|l| l.text_init = 1.0),
+            weights: LossWeights::of(&[(Loss::TextInit, 1.0)]),
             ..Default::default()
         },
         StageConfig {
@@ -283,13 +364,13 @@ fn instance_schedule(scale: f64, texture_level: u32, joint_level: u32) -> Vec<St
             mesh_level: joint_level,
             deform: true,
             sigma: 1e-5,
-            weights: w(|l| {
-                l.text = 0.1;
-                l.sil = 0.1;
-                l.instance = 1.0;
-                l.lap = 10.0;
-                l.norm = 10.0;
-            }),
+            weights: LossWeights::of(&[
+                (Loss::Text, 0.1),
+                (Loss::Sil, 0.1),
+                (Loss::Instance, 1.0),
+                (Loss::Lap, 10.0),
+                (Loss::Norm, 10.0),
+            ]),
             ..Default::default()
         },
     ]
@@ -368,6 +449,14 @@ impl ReconstructConfig {
         for s in self.joint_stages.iter().chain(&self.instance_stages) {
             if !(s.lr > 0.0) || !(s.sigma > 0.0) || s.mesh_level > 5 {
                 return bad(format!("stage {}: lr and sigma must be > 0 and mesh_level ≤ 5", s.name));
+            }
+            if let Some((l, w)) = s.weights.terms().find(|(_, w)| !w.is_finite()) {
+                return bad(format!("stage {}: the weight of {} is {w}", s.name, l.name()));
+            }
+            if let Some(d) = &s.sigma_decay
+                && (d.every == 0 || !(d.factor > 0.0 && d.factor <= 1.0) || !(d.floor > 0.0))
+            {
+                return bad(format!("stage {}: sigma_decay needs every ≥ 1, 0 < factor ≤ 1 and floor > 0", s.name));
             }
         }
         Ok(())

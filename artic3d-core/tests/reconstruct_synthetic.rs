@@ -2,7 +2,7 @@
 //! fresh model to them, and check that silhouettes and limb poses are recovered.
 
 use artic3d_core::{
-    ArticulatedModel, InputImage, LossWeights, ReconstructConfig, StageConfig, Variable, mask_iou, reconstruct,
+    ArticulatedModel, InputImage, Loss, LossWeights, ReconstructConfig, StageConfig, Variable, mask_iou, reconstruct,
     render_masks,
 };
 use artic3d_skeleton::Skeleton;
@@ -90,14 +90,19 @@ fn fits_silhouettes_and_recovers_limb_poses() {
             height: size as u32,
         })
         .collect();
-    let mut w =
-        LossWeights { feat: 1.0, sil: 0.3, can_prior: 0.1, global_prior: 0.01, pose_prior: 0.01, ..Default::default() };
+    let mut w = LossWeights::of(&[
+        (Loss::Feat, 1.0),
+        (Loss::Sil, 0.3),
+        (Loss::CanPrior, 0.1),
+        (Loss::GlobalPrior, 0.01),
+        (Loss::PosePrior, 0.01),
+    ]);
     let mut stages = vec![StageConfig {
         name: "G".into(),
         vars: vec![Variable::GlobalPose],
         iters: 40,
         lr: 0.05,
-        weights: LossWeights { feat: 0.5, sil: 0.3, global_prior: 0.5, ..Default::default() },
+        weights: LossWeights::of(&[(Loss::Feat, 0.5), (Loss::Sil, 0.3), (Loss::GlobalPrior, 0.5)]),
         ..Default::default()
     }];
     stages.push(StageConfig {
@@ -109,7 +114,7 @@ fn fits_silhouettes_and_recovers_limb_poses() {
         weights: w.clone(),
         ..Default::default()
     });
-    w.pose_prior = 0.001;
+    w.set(Loss::PosePrior, 0.001);
     stages.push(StageConfig {
         name: "B".into(),
         vars: vec![Variable::GlobalPose, Variable::BoneRot, Variable::PartCodes],
@@ -126,7 +131,7 @@ fn fits_silhouettes_and_recovers_limb_poses() {
         lr: 0.005,
         level: 3,
         sigma: 1e-5,
-        weights: LossWeights { sil: 1.0, can_prior: 0.1, pose_prior: 0.001, ..Default::default() },
+        weights: LossWeights::of(&[(Loss::Sil, 1.0), (Loss::CanPrior, 0.1), (Loss::PosePrior, 0.001)]),
         ..Default::default()
     });
     let cfg = ReconstructConfig {
@@ -136,6 +141,7 @@ fn fits_silhouettes_and_recovers_limb_poses() {
         joint_stages: stages,
         ..ReconstructConfig::fast()
     };
+    let inputs = artic3d_core::ImageSet::new(inputs).unwrap();
     let rec = reconstruct(&inputs, &sk, &cfg, 0, &dev, Default::default()).unwrap();
     let fit = render_masks(&rec.model, &ids, 2, false, size).unwrap();
     let ious: Vec<f64> = (0..n).map(|i| mask_iou(&fit[i], &rec.obs.mask_values[i])).collect();

@@ -5,13 +5,14 @@ use std::sync::Mutex;
 use std::sync::atomic::AtomicBool;
 
 use artic3d_core::{
-    ArticulatedModel, Batch, CoreError, Hooks, InputImage, Observations, ReconstructConfig, StageConfig, run_stage,
+    ArticulatedModel, CoreError, Hooks, ImageSet, InputImage, Loss, Observations, ReconstructConfig, RunContext,
+    StageConfig, Subject, run_stage,
 };
 use artic3d_skeleton::Skeleton;
 use candle_core::{Device, Tensor};
 use rand::SeedableRng;
 
-fn setup() -> (Skeleton, Vec<InputImage>) {
+fn setup() -> (Skeleton, ImageSet) {
     let sk = Skeleton::new(
         vec![[0.0, 0.0, 0.0], [0.0, -0.2, 0.1], [0.0, -0.2, -0.1]],
         vec![0, 0, 0],
@@ -26,7 +27,7 @@ fn setup() -> (Skeleton, Vec<InputImage>) {
         .collect();
     let img =
         InputImage { name: "a".into(), rgb: vec![0.5; (size * size * 3) as usize], mask, width: size, height: size };
-    (sk, vec![img.clone(), InputImage { name: "b".into(), ..img }])
+    (sk, ImageSet::new(vec![img.clone(), InputImage { name: "b".into(), ..img }]).unwrap())
 }
 
 #[test]
@@ -44,11 +45,12 @@ fn diverged_parameters_give_a_typed_error_and_are_restored() {
         ..Default::default()
     };
     let mut stage = stage;
-    stage.weights.feat = 1.0;
-    stage.weights.sil = 1.0;
-    let batch = Batch { ids: vec![0, 1], images: vec![0, 1], obs: &obs, faces_per_pixel: 4, reg_level: 1 };
+    stage.weights.set(Loss::Feat, 1.0);
+    stage.weights.set(Loss::Sil, 1.0);
+    let ctx = RunContext { obs: &obs, faces_per_pixel: 4, reg_level: 1, hooks: Hooks::default() };
+    let subject = Subject::Collection { ids: &[0, 1], images: &[0, 1] };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let err = run_stage(&mut model, &stage, &batch, &mut rng, Hooks::default()).unwrap_err();
+    let err = run_stage(&mut model, &stage, &subject, &ctx, &mut rng).unwrap_err();
     assert!(matches!(err, CoreError::NonFinite { iteration: 0, .. }), "{err}");
     assert!(err.to_string().contains("stage G"));
     // The untouched instance keeps its values.

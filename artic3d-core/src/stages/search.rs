@@ -18,13 +18,15 @@ use candle_core::{Device, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::{ReconstructConfig, Variable};
-use crate::data::{InputImage, Observations};
+use crate::config::{Loss, ReconstructConfig, Variable};
+use crate::data::{ImageSet, Observations};
 use crate::error::{CoreError, Result};
 use crate::metrics::mask_iou;
 use crate::model::{ArticulatedModel, InstanceParams};
-use crate::optimize::{Batch, Hooks, StageReport, run_stage};
-use crate::reconstruct::render_masks;
+use crate::rendering::render_masks;
+use crate::stages::report::{Hooks, StageReport};
+use crate::stages::runner::run_stage;
+use crate::stages::subject::{RunContext, Subject};
 
 /// Per-instance parameter values (plain arrays), as the search hands them on.
 #[derive(Clone, Debug, Default)]
@@ -83,7 +85,7 @@ fn best_per_image(masks: &[Vec<f32>], obs: &Observations, n: usize, per: usize) 
 }
 
 pub(crate) fn search_initial_pose(
-    inputs: &[InputImage],
+    inputs: &ImageSet,
     skeleton: &Skeleton,
     cfg: &ReconstructConfig,
     seed: u64,
@@ -106,18 +108,13 @@ pub(crate) fn search_initial_pose(
     let mut coarse = cfg.joint_stages.first().cloned().ok_or_else(|| CoreError::Config("no joint stages".into()))?;
     coarse.iters = s.iters;
     coarse.name = "search".into();
-    coarse.weights.sil = s.sil;
+    coarse.weights.set(Loss::Sil, s.sil);
     let ids: Vec<usize> = (0..n * c).collect();
-    let k = cfg.faces_per_pixel.min(8);
-    let batch = Batch {
-        ids: ids.clone(),
-        images: ids.iter().map(|i| i / c).collect(),
-        obs: &obs,
-        faces_per_pixel: k,
-        reg_level: cfg.reg_level,
-    };
+    let images: Vec<usize> = ids.iter().map(|i| i / c).collect();
+    let ctx = RunContext { obs: &obs, faces_per_pixel: cfg.faces_per_pixel.min(8), reg_level: cfg.reg_level, hooks };
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
-    let mut reports = vec![run_stage(&mut model, &coarse, &batch, &mut rng, hooks)?];
+    let subject = Subject::Collection { ids: &ids, images: &images };
+    let mut reports = vec![run_stage(&mut model, &coarse, &subject, &ctx, &mut rng)?];
     let masks = render_masks(&model, &ids, coarse.mesh_level, false, s.size)?;
     let best = best_per_image(&masks, &obs, n, c);
     let values = ParamValues::read(&model.instances)?;
@@ -147,8 +144,10 @@ pub(crate) fn search_initial_pose(
     refine.iters = s.iters;
     refine.level = 3;
     refine.vars = vec![Variable::GlobalPose, Variable::BoneRot];
-    refine.weights.sil = s.sil;
+    refine.weights.set(Loss::Sil, s.sil);
     let ids2: Vec<usize> = (0..H * n).collect();
+    let images2: Vec<usize> = ids2.iter().map(|i| i / H).collect();
+    let subject2 = Subject::Collection { ids: &ids2, images: &images2 };
     let mut best_camera: Option<(f64, Option<f64>, ParamValues)> = None;
     for cam in cameras {
         let mut model2 = ArticulatedModel::new(skeleton, H * n, &vec![0.0; H * n], cfg.init_scale, seed, device)?;
@@ -158,14 +157,7 @@ pub(crate) fn search_initial_pose(
             None => "search: orthographic".into(),
             Some(d) => format!("search: perspective {d}"),
         };
-        let batch2 = Batch {
-            ids: ids2.clone(),
-            images: ids2.iter().map(|i| i / H).collect(),
-            obs: &obs,
-            faces_per_pixel: k,
-            reg_level: cfg.reg_level,
-        };
-        reports.push(run_stage(&mut model2, &refine, &batch2, &mut rng, hooks)?);
+        reports.push(run_stage(&mut model2, &refine, &subject2, &ctx, &mut rng)?);
         let masks2 = render_masks(&model2, &ids2, refine.mesh_level, false, s.size)?;
         let best2 = best_per_image(&masks2, &obs, n, H);
         let mean_iou = best2.iter().map(|b| b.1).sum::<f64>() / n as f64;

@@ -1,0 +1,268 @@
+//! The input collection: photos and their masks, read and thresholded once, keyed by name.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use image::{DynamicImage, ImageDecoder, ImageReader};
+
+use crate::data::crop::{Crop, mask_box_crop, resample, sample_nearest};
+use crate::error::{CoreError, Result};
+
+/// Smallest accepted input side, pixels.
+pub const MIN_IMAGE_SIDE: u32 = 32;
+
+/// Grey value from which a mask pixel is foreground.
+pub const MASK_THRESHOLD: u8 = 128;
+
+/// Photo file extensions an image folder is searched for (any case).
+pub const IMAGE_EXTENSIONS: [&str; 4] = ["png", "jpg", "jpeg", "webp"];
+
+/// One image of the collection: the photo and its mask at the photo's resolution.
+#[derive(Clone, Debug)]
+pub struct InputImage {
+    /// The file stem, used to name outputs and to match side data.
+    pub name: String,
+    /// RGB, row-major, `[0, 1]`.
+    pub rgb: Vec<f32>,
+    /// Foreground mask, row-major, `{0, 1}`.
+    pub mask: Vec<f32>,
+    /// Width.
+    pub width: u32,
+    /// Height.
+    pub height: u32,
+}
+
+impl InputImage {
+    /// The square crop centred on the mask's bounding box, `margin` × its longer side.
+    pub fn crop(&self, margin: f64) -> Crop {
+        mask_box_crop(&self.mask, self.width, self.height, margin)
+    }
+
+    /// Bilinear RGB `[size², 3]` of `crop` (black outside the photo).
+    pub fn resample_rgb(&self, crop: &Crop, size: usize) -> Vec<f32> {
+        resample(&self.rgb, self.width, self.height, 3, crop, size)
+    }
+
+    /// The mask of `crop` at `size²`: bilinear, then thresholded at ½.
+    pub fn resample_mask(&self, crop: &Crop, size: usize) -> Vec<f32> {
+        resample(&self.mask, self.width, self.height, 1, crop, size)
+            .into_iter()
+            .map(|v| if v >= 0.5 { 1.0 } else { 0.0 })
+            .collect()
+    }
+
+    /// Nearest-neighbour RGB and mask of `crop` at `size²` (RGB `outside` and mask 0 off the
+    /// photo), for label maps and image crops that must not blend.
+    pub fn sample_nearest(&self, crop: &Crop, size: usize, outside: [f32; 3]) -> (Vec<f32>, Vec<f32>) {
+        let mut rgb = sample_nearest(&self.rgb, self.width, self.height, 3, crop, size, f32::NAN);
+        for px in rgb.chunks_exact_mut(3) {
+            if px[0].is_nan() {
+                px.copy_from_slice(&outside);
+            }
+        }
+        (rgb, sample_nearest(&self.mask, self.width, self.height, 1, crop, size, 0.0))
+    }
+
+    /// Checks sizes and values.
+    fn validate(&self) -> Result<()> {
+        let (w, h) = (self.width, self.height);
+        if w < MIN_IMAGE_SIDE || h < MIN_IMAGE_SIDE {
+            return Err(CoreError::Input(format!("{}: {w}×{h} is smaller than {MIN_IMAGE_SIDE} px", self.name)));
+        }
+        let px = w as usize * h as usize;
+        if self.rgb.len() != px * 3 || self.mask.len() != px {
+            return Err(CoreError::Input(format!(
+                "{}: {} RGB and {} mask values for {w}×{h} pixels",
+                self.name,
+                self.rgb.len(),
+                self.mask.len()
+            )));
+        }
+        if self.mask.iter().all(|&m| m <= 0.0) {
+            return Err(CoreError::Input(format!("{}: the mask is empty", self.name)));
+        }
+        Ok(())
+    }
+}
+
+/// The collection: images with unique names, in name order.
+///
+/// ```no_run
+/// use artic3d_core::ImageSet;
+/// let set = ImageSet::read("photos/".as_ref(), "masks/".as_ref())?;
+/// let first = &set[0];
+/// let crop = first.crop(1.25);
+/// let mask_256 = first.resample_mask(&crop, 256);
+/// assert_eq!(mask_256.len(), 256 * 256);
+/// # Ok::<(), artic3d_core::CoreError>(())
+/// ```
+#[derive(Clone, Debug)]
+pub struct ImageSet {
+    images: Vec<InputImage>,
+}
+
+impl std::ops::Deref for ImageSet {
+    type Target = [InputImage];
+    fn deref(&self) -> &[InputImage] {
+        &self.images
+    }
+}
+
+/// Decodes a photo or mask with its EXIF orientation applied.
+fn decode(path: &Path) -> Result<DynamicImage> {
+    let err = |e: &dyn std::fmt::Display| CoreError::Image { path: path.to_path_buf(), message: e.to_string() };
+    let reader = ImageReader::open(path).map_err(crate::error::io_err(path))?;
+    let mut decoder = reader.with_guessed_format().map_err(|e| err(&e))?.into_decoder().map_err(|e| err(&e))?;
+    let orientation = decoder.orientation().map_err(|e| err(&e))?;
+    let mut img = DynamicImage::from_decoder(decoder).map_err(|e| err(&e))?;
+    img.apply_orientation(orientation);
+    Ok(img)
+}
+
+/// Reads a mask file: grey ≥ [`MASK_THRESHOLD`] is foreground (alpha is ignored).
+///
+/// # Errors
+/// An unreadable file.
+pub fn read_mask(path: &Path) -> Result<(u32, u32, Vec<f32>)> {
+    let m = decode(path)?.to_luma8();
+    let v = m.pixels().map(|p| if p.0[0] >= MASK_THRESHOLD { 1.0 } else { 0.0 }).collect();
+    Ok((m.width(), m.height(), v))
+}
+
+fn stem(p: &Path) -> String {
+    p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
+}
+
+/// The photos of a folder by name (PNG, JPEG, WebP).
+///
+/// # Errors
+/// An unreadable folder, or two photos with the same name.
+pub fn list_images(dir: &Path) -> Result<BTreeMap<String, PathBuf>> {
+    let rd = std::fs::read_dir(dir).map_err(crate::error::io_err(dir))?;
+    let mut out = BTreeMap::new();
+    for p in rd.filter_map(|e| e.ok().map(|e| e.path())) {
+        let ext = p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+        if !ext.is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.as_str())) {
+            continue;
+        }
+        if let Some(other) = out.insert(stem(&p), p.clone()) {
+            return Err(CoreError::Input(format!(
+                "{}: two photos named {:?} ({} too)",
+                p.display(),
+                stem(&p),
+                other.display()
+            )));
+        }
+    }
+    Ok(out)
+}
+
+/// `DIR/NAME.EXT` for the first of `extensions` that exists (any case of the extension).
+pub fn find_named(dir: &Path, name: &str, extensions: &[&str]) -> Option<PathBuf> {
+    extensions
+        .iter()
+        .flat_map(|e| [e.to_string(), e.to_ascii_uppercase()])
+        .map(|e| dir.join(format!("{name}.{e}")))
+        .find(|p| p.is_file())
+}
+
+impl ImageSet {
+    /// A set from images in memory (sorted by name).
+    ///
+    /// # Errors
+    /// No images, two with one name, a tiny image, sizes that disagree, or an empty mask.
+    pub fn new(mut images: Vec<InputImage>) -> Result<Self> {
+        if images.is_empty() {
+            return Err(CoreError::Input("no images".into()));
+        }
+        images.sort_by(|a, b| a.name.cmp(&b.name));
+        for w in images.windows(2) {
+            if w[0].name == w[1].name {
+                return Err(CoreError::Input(format!("{}: two images with this name", w[0].name)));
+            }
+        }
+        images.iter().try_for_each(InputImage::validate)?;
+        Ok(Self { images })
+    }
+
+    /// Reads every photo of `images` (PNG, JPEG or WebP, EXIF orientation applied) and the
+    /// mask of the same name from `masks` (PNG, or any of the photo formats).
+    ///
+    /// # Errors
+    /// A missing folder, no photos, an unreadable or tiny photo, a missing mask, a mask of
+    /// another size, or an empty mask — each naming the file.
+    pub fn read(images: &Path, masks: &Path) -> Result<Self> {
+        let files = list_images(images)?;
+        if files.is_empty() {
+            return Err(CoreError::Input(format!(
+                "{}: no images found (looked for {})",
+                images.display(),
+                IMAGE_EXTENSIONS.join(", ")
+            )));
+        }
+        let mut out = Vec::with_capacity(files.len());
+        for (name, f) in files {
+            let img = decode(&f)?.to_rgb8();
+            let (w, h) = img.dimensions();
+            if w < MIN_IMAGE_SIDE || h < MIN_IMAGE_SIDE {
+                return Err(CoreError::Input(format!("{}: {w}×{h} is smaller than {MIN_IMAGE_SIDE} px", f.display())));
+            }
+            let mpath = find_named(masks, &name, &IMAGE_EXTENSIONS).ok_or_else(|| {
+                CoreError::Input(format!("{}: no mask for image {name}", masks.join(&name).display()))
+            })?;
+            let (mw, mh, mask) = read_mask(&mpath)?;
+            if (mw, mh) != (w, h) {
+                return Err(CoreError::Input(format!(
+                    "{}: mask is {mw}×{mh} but the image is {w}×{h}",
+                    mpath.display()
+                )));
+            }
+            if mask.iter().all(|&m| m == 0.0) {
+                return Err(CoreError::Input(format!("{}: the mask is empty", mpath.display())));
+            }
+            let rgb = img.pixels().flat_map(|p| p.0.map(|c| f32::from(c) / 255.0)).collect();
+            out.push(InputImage { name, rgb, mask, width: w, height: h });
+        }
+        Ok(Self { images: out })
+    }
+
+    /// The images, in name order.
+    pub fn images(&self) -> &[InputImage] {
+        &self.images
+    }
+
+    /// The names, in order.
+    pub fn names(&self) -> Vec<String> {
+        self.images.iter().map(|i| i.name.clone()).collect()
+    }
+
+    /// The position of image `name`.
+    pub fn index_of(&self, name: &str) -> Option<usize> {
+        self.images.binary_search_by(|i| i.name.as_str().cmp(name)).ok()
+    }
+
+    /// The image called `name`.
+    pub fn get(&self, name: &str) -> Option<&InputImage> {
+        self.index_of(name).map(|i| &self.images[i])
+    }
+
+    /// Per-image side data given as `(name, value)` pairs, in the set's order.
+    ///
+    /// # Errors
+    /// A name the set does not have, or an image without a value — naming `what` (the file
+    /// or field the data came from) and the image.
+    pub fn match_names<T: Clone>(&self, what: &str, pairs: &[(String, T)]) -> Result<Vec<T>> {
+        let mut slots: Vec<Option<T>> = vec![None; self.len()];
+        for (name, v) in pairs {
+            let i = self
+                .index_of(name)
+                .ok_or_else(|| CoreError::Input(format!("{what}: image {name:?} is not in the collection")))?;
+            slots[i] = Some(v.clone());
+        }
+        slots
+            .into_iter()
+            .zip(&self.images)
+            .map(|(v, img)| v.ok_or_else(|| CoreError::Input(format!("{what}: no value for image {:?}", img.name))))
+            .collect()
+    }
+}

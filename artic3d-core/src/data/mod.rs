@@ -1,0 +1,12 @@
+//! The input collection ([`ImageSet`]), crops and resampling, and the collection at the
+//! working resolution ([`Observations`]).
+
+mod crop;
+mod image_set;
+mod observations;
+
+pub use crop::{Crop, downsample_mask, mask_box_crop, resample, sample_nearest};
+pub use image_set::{
+    IMAGE_EXTENSIONS, ImageSet, InputImage, MASK_THRESHOLD, MIN_IMAGE_SIDE, find_named, list_images, read_mask,
+};
+pub use observations::Observations;

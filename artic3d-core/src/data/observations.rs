@@ -1,0 +1,79 @@
+//! The collection at the working resolution: crops, resampled images and masks, and the
+//! low-resolution grid of the `feat` loss.
+
+use candle_core::{Device, Tensor};
+
+use crate::data::crop::{Crop, downsample_mask};
+use crate::data::image_set::ImageSet;
+use crate::error::{CoreError, Result};
+use crate::losses::FeatureGrid;
+
+/// The collection at the working resolution.
+#[derive(Clone, Debug)]
+pub struct Observations {
+    /// Image names.
+    pub names: Vec<String>,
+    /// Working side in pixels.
+    pub size: usize,
+    /// `[N, S, S, 3]` cropped RGB.
+    pub images: Tensor,
+    /// `[N, S, S]` cropped masks.
+    pub masks: Tensor,
+    /// Crops.
+    pub crops: Vec<Crop>,
+    /// Low-resolution masks (and features, when available) for the `feat` loss.
+    pub grid: FeatureGrid,
+    /// Row-major cropped masks, for metrics.
+    pub mask_values: Vec<Vec<f32>>,
+    /// Row-major cropped RGB, for texture sampling.
+    pub rgb_values: Vec<Vec<f32>>,
+}
+
+impl Observations {
+    /// Crops every image around its mask (`margin` × the box side), resamples to
+    /// `size × size`, and builds the `hw × hw` feature grid of masks.
+    ///
+    /// # Errors
+    /// Tensor errors, or an empty collection.
+    pub fn new(inputs: &ImageSet, size: usize, margin: f64, hw: usize, device: &Device) -> Result<Self> {
+        if inputs.is_empty() {
+            return Err(CoreError::Input("no images".into()));
+        }
+        let n = inputs.len();
+        let mut crops = Vec::with_capacity(n);
+        let mut rgbs = Vec::with_capacity(n);
+        let mut masks = Vec::with_capacity(n);
+        let mut lows = Vec::with_capacity(n);
+        for img in inputs.iter() {
+            let crop = img.crop(margin);
+            let rgb = img.resample_rgb(&crop, size);
+            let m = img.resample_mask(&crop, size);
+            lows.push(downsample_mask(&m, size, hw));
+            crops.push(crop);
+            rgbs.push(rgb);
+            masks.push(m);
+        }
+        let images = Tensor::from_vec(rgbs.concat(), (n, size, size, 3), device)?;
+        let mt = Tensor::from_vec(masks.concat(), (n, size, size), device)?;
+        Ok(Self {
+            names: inputs.iter().map(|i| i.name.clone()).collect(),
+            size,
+            images,
+            masks: mt,
+            crops,
+            grid: FeatureGrid::from_masks(hw, lows),
+            mask_values: masks,
+            rgb_values: rgbs,
+        })
+    }
+
+    /// Number of images.
+    pub fn len(&self) -> usize {
+        self.names.len()
+    }
+
+    /// Whether the collection is empty.
+    pub fn is_empty(&self) -> bool {
+        self.names.is_empty()
+    }
+}
