@@ -5,9 +5,9 @@ mod cli;
 use clap::Parser;
 
 /// mimalloc, not the system allocator: the renderer hands Candle fresh multi-megabyte
-/// tensors on every call, which glibc's malloc returns to the OS and then faults back in
-/// (about 2,300 page faults, a quarter of the time, per layered forward + backward at 512²);
-/// mimalloc keeps and reuses them. See `docs/notes/render-performance.md`.
+/// tensors on every call, which glibc's malloc returns to the OS and then faults back in on
+/// the next call; mimalloc keeps and reuses them. The measurement is in
+/// `docs/notes/render-design.md`.
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 

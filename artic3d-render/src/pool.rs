@@ -3,9 +3,9 @@
 //!
 //! A 512² image with K = 50 needs a 52 MB id buffer on every call. Taking it fresh from the
 //! allocator means fresh pages from the OS once glibc has trimmed the previous one, and a
-//! first-touch page fault costs microseconds on a virtual machine: measured on the project's
-//! 2-core machine, the faults doubled the time of a rasterize + shade + backward loop. A pool
-//! keeps a few released buffers and hands them out again, already mapped.
+//! first-touch page fault costs microseconds on a virtual machine: in a rasterize + shade +
+//! backward loop the faults can take as long as the work. A pool keeps a few released buffers
+//! and hands them out again, already mapped.
 //!
 //! Buffers come back with stale contents; every user overwrites what it reads (documented at
 //! each [`Pool::take`] call).

@@ -1,6 +1,7 @@
 //! Software prefetch: the rasterizer reads the face setups in depth order, from addresses
 //! scattered over a few MB, so its band loop asks for the records it will need a little
-//! ahead of time. (The shaders, reading them in pixel order, measured slower with it.)
+//! ahead of time. The shaders do not prefetch: reading the setups in pixel order, they meet
+//! the same faces from pixel to pixel, so the records are mostly in the cache already.
 
 /// Asks the CPU to start loading `record` into its caches (a hint: it changes no value).
 #[inline(always)]

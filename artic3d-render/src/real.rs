@@ -149,9 +149,9 @@ impl_real!(f64, u128, f64::exp);
 /// −87.3 ≤ x ≤ 88; 0 below (where `f32::exp` returns subnormals under 1.2e-38) and `e^88`
 /// (≈ 1.65e38, finite) above. NaN-free input assumed.
 ///
-/// The shaders' occupancies and sigmoids call it for every fragment; `f32::exp` is a libm
-/// call (about 30 instructions with the call, not inlined), this is 20 with no call. The
-/// `f64` kernels (the finite-difference checks) keep `f64::exp`.
+/// The shaders' occupancies and sigmoids call it for every fragment; `f32::exp` is an
+/// out-of-line libm call, this is a short inline polynomial with no call. The `f64` kernels
+/// (the finite-difference checks) keep `f64::exp`.
 #[inline]
 fn exp_f32(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;

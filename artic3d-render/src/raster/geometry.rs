@@ -17,9 +17,8 @@ pub(crate) const MIN_DEPTH: f64 = 1e-8;
 /// planes and edge lengths: all a shader's sample needs, in the first 84 bytes), and aligned
 /// to a 64-byte cache line (f32: 192 bytes, 3 lines, of which a shader reads the first 2).
 /// Faces are read in depth order (rasterizer) or pixel order (shaders), from scattered
-/// addresses; against the compiler's layout (152 bytes, unaligned, the fields a shader reads
-/// spread over 3–4 lines) this measured 10 % fewer L1 read misses in the layered forward +
-/// backward and 7 % fewer in the rasterizer, and 1.5 % fewer rasterizer instructions.
+/// addresses, so each cache line a record spans is a separate fetch; the compiler's own layout
+/// (152 bytes, unaligned) would spread the fields a shader reads over 3–4 lines.
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(64))]
 pub(crate) struct FaceSetup<T> {

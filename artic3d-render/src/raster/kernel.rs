@@ -215,9 +215,8 @@ fn rasterize_band<T: Real>(
 /// [`rasterize_band_lanes`] with [`WIDE_LANES`] lanes, compiled for AVX2.
 ///
 /// The three band functions repeat one signature on purpose: the kernel's slices must reach
-/// it as function arguments, which the compiler knows not to alias. Bundled into a struct
-/// (tried), they are read through it and that knowledge is lost: the kernel then ran twice
-/// the instructions at a quarter of the speed.
+/// it as function arguments, which the compiler knows not to alias. Slices read out of a
+/// struct carry no such knowledge, and the kernel compiles to much slower code.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn rasterize_band_avx2<T: Real>(
@@ -272,7 +271,7 @@ fn rasterize_band_lanes<T: Real, const L: usize>(
         let yb = (f.bbox[3] as usize).min(y_end);
         let face_rows = FaceRows::new(f);
         // Narrow faces: one lane chunk covers the bbox row, and the exact per-lane test is
-        // cheaper than the span computation (2–3 % of the rasterizer at 20k faces).
+        // cheaper than the span computation.
         let narrow = f.bbox[1] - f.bbox[0] < L as i32;
         let spans = (!narrow).then(|| RowSpans::new(f, p.width));
         for y in ya..yb + 1 {
@@ -454,16 +453,16 @@ fn row_depths<T: Real, const L: usize>(
 }
 
 /// How many faces ahead of the current one the band kernel prefetches a setup. The faces come
-/// in depth order, so their setups are read from scattered addresses; without the prefetch the
-/// kernel waited on those loads (5–7 % of its time at 20k faces; 4, 8, 16 and 32 ahead
-/// measured alike).
+/// in depth order, so their setups are read from scattered addresses; asking for each one a
+/// few faces early keeps the kernel from waiting on those loads. The exact distance matters
+/// little.
 const PREFETCH_AHEAD: usize = 8;
 
 /// Pixels evaluated together by [`row_depths`] in the portable kernel (one SSE2 register of
-/// f32; 8 measured 6 % more instructions there).
+/// f32; wider chunks would span two registers there).
 const LANES: usize = 4;
-/// Pixels evaluated together in the AVX2 kernel (one AVX register of f32; at 20k faces it
-/// runs 17 % fewer instructions than the portable kernel and about 9 % less time).
+/// Pixels evaluated together in the AVX2 kernel (one AVX register of f32: twice the portable
+/// kernel's lanes per chunk).
 #[cfg(target_arch = "x86_64")]
 const WIDE_LANES: usize = 8;
 

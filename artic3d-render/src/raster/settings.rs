@@ -34,8 +34,8 @@ pub struct RasterSettings {
     ///
     /// [`layered_rgb`](crate::layered_rgb) gives exactly the same image and gradients either
     /// way: an inside fragment has occupancy 1, and nothing behind it shows. The rasterizer
-    /// then rejects geometry behind the front surface early (in the project's benchmark, 42 %
-    /// fewer fragments and ~10 % less rasterizer time at K = 8). Leave it off for
+    /// then rejects geometry behind the front surface early, so fewer fragments are stored
+    /// and shaded. Leave it off for
     /// [`soft_silhouette`](crate::soft_silhouette), whose product runs over all K fragments.
     pub stop_at_opaque: bool,
 }

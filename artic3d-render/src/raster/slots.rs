@@ -69,8 +69,9 @@ impl Drop for Slots {
 ///
 /// In parallel over runs of [`RESET_RUN`] pixels, and per run one fill from its first to its
 /// last used pixel: the slots in between that were not used are `EMPTY` already, so filling
-/// them too changes nothing, and one long fill is far cheaper than a short one per pixel
-/// (this ran on the calling thread alone, about 0.5 ms a call at 512², K 8).
+/// them too changes nothing, and one long fill is far cheaper than a short one per pixel.
+/// Done in parallel, the reset does not hold the calling thread alone while the other threads
+/// wait.
 fn reset_used(ids: &mut [u32], counts: &[u8], k: usize) {
     if k == 0 {
         return;

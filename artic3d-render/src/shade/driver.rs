@@ -27,8 +27,8 @@ where
 }
 
 /// `n` zeros, written by the rayon threads in parallel: a shader's output image is
-/// megabytes (4 MB for RGBA at 512²), and zeroing it on the calling thread alone kept the
-/// other thread idle for the whole fill.
+/// megabytes (4 MB for RGBA at 512²), and zeroing it on the calling thread alone would keep
+/// the other threads idle for the whole fill.
 pub(crate) fn zeroed<T: Real>(n: usize) -> Vec<T> {
     let mut out = Vec::with_capacity(n);
     out.par_extend(rayon::iter::repeat_n(T::ZERO, n).with_min_len(ZERO_SPAN));

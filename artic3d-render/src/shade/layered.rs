@@ -30,7 +30,7 @@ use crate::real::Real;
 /// values (one colour for the batch) or B·C values (one per mesh) and gets no gradient.
 /// Gradients flow to `screen_verts` (x, y) and `colors`, to each only when it depends on a
 /// variable: the backward pass skips the work for a constant input (fixed colours, as when
-/// rendering fixed features to fit a shape, cost about a tenth less).
+/// rendering fixed features to fit a shape, cost less).
 ///
 /// # Errors
 /// A bad sigma, shape or dtype, or non-finite colours.
@@ -96,8 +96,8 @@ struct LayeredOp {
 
 /// One visible fragment of a pixel, as the backward pass's back-to-front sweep needs it: which
 /// of the pixel's slots it is, its occupancy and the transmittance in front of it. The sweep
-/// evaluates the face at the pixel itself (a whole [`Sample`] per layer, built in the first
-/// pass and copied into a list, had cost 3 M more instructions a backward at 20k faces).
+/// evaluates the face at the pixel itself, so the first pass neither builds nor copies a
+/// whole [`Sample`] per layer.
 #[derive(Clone, Copy)]
 struct Layer<T> {
     slot: usize,
@@ -126,8 +126,8 @@ fn occupancy_outside<T: Real>(d2: T, inv_sigma: T) -> T {
 /// The attributes (`[V, C]`, `c` channels) of the three corners of triangle `tri`.
 ///
 /// With the channel count known at compile time (`C > 0`, then `c == C`) each corner is one
-/// bounds-checked row of fixed length (the range slicing of the dynamic path costs about
-/// three times the instructions, and this runs for every layer of every pixel).
+/// bounds-checked row of fixed length, cheaper than the dynamic path's range slicing; this
+/// runs for every layer of every pixel.
 #[inline(always)]
 fn corners<'a, T: Real, const C: usize>(tri: &[u32; 3], colors: &'a [T], c: usize) -> [&'a [T]; 3] {
     if C > 0 {
@@ -220,9 +220,9 @@ impl LayeredOp {
     }
 
     /// The forward pass over the rows of image `b` from `y0` into `rows` (`[rows, W, C + 1]`).
-    // A named function, out of line: it compiles to a quarter fewer instructions than the
-    // same loops did as the band closure (whose many captures were reloaded through
-    // references), and profiles attribute the forward's time to it.
+    // A named function, out of line, not a band closure: a closure's many captures are
+    // reloaded through references in the inner loops, and profiles attribute the forward's
+    // time to a named function.
     #[inline(never)]
     fn forward_band<T: Real, const C: usize>(&self, inputs: &Inputs<'_, T>, b: usize, y0: usize, rows: &mut [T]) {
         let fr = &self.frags;
@@ -305,8 +305,7 @@ impl LayeredOp {
 
     /// The backward pass over rows `rows` of image `b`, adding into `acc` (the wanted
     /// gradients: `[V, 3]` positions, then `[V, C]` colours).
-    // A named function, out of line, as `forward_band` (a quarter fewer instructions than
-    // the closure).
+    // A named function, out of line, for the same reasons as `forward_band`.
     #[inline(never)]
     fn backward_band<T: Real, const C: usize>(
         &self,
