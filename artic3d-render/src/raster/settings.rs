@@ -35,8 +35,8 @@ pub struct RasterSettings {
     /// [`layered_rgb`](crate::layered_rgb) gives exactly the same image and gradients either
     /// way: an inside fragment has occupancy 1, and nothing behind it shows. The rasterizer
     /// then rejects geometry behind the front surface early, so fewer fragments are stored
-    /// and shaded. Leave it off for
-    /// [`soft_silhouette`](crate::soft_silhouette), whose product runs over all K fragments.
+    /// and shaded. Leave it off for [`soft_silhouette`](crate::soft_silhouette), whose
+    /// product runs over all K fragments.
     pub stop_at_opaque: bool,
 }
 
