@@ -1,6 +1,6 @@
 //! Skeleton discovery on files: masks (and optional part-cluster label maps) are cut to the
 //! optimiser's square working crop ([`artic3d_core::mask_crop`], the configuration's
-//! `crop_margin`), resampled to 512² and handed to [`artic3d_skeleton::discover`], so the
+//! `crop_margin`), resampled to 512² and handed to [`artic3d_skeleton::discover()`], so the
 //! discovered joints are in the units the optimiser uses whatever the input sizes. Also the
 //! overlay PNG.
 
@@ -110,7 +110,7 @@ pub fn crop_labels(name: &str, mask: &[f32], labels: Option<&[u8]>, width: u32, 
 /// Discovers a skeleton from masks (and clusters) already in memory.
 ///
 /// # Errors
-/// See [`artic3d_skeleton::discover`].
+/// See [`artic3d_skeleton::discover()`].
 pub fn discover_masks(
     masks: &[MaskFile],
     clusters: Option<&[Vec<u8>]>,
@@ -129,7 +129,7 @@ pub fn discover_masks(
 /// Discovers a skeleton from the optimiser's inputs (masks only).
 ///
 /// # Errors
-/// See [`artic3d_skeleton::discover`].
+/// See [`artic3d_skeleton::discover()`].
 pub fn discover_inputs(
     inputs: &[InputImage],
     reference: Option<&str>,

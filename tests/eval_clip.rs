@@ -14,19 +14,13 @@ mod common;
 
 use common::{bin, root};
 
-/// The random-weight CLIP parity fixtures in `../shared/fixtures/parity`. Like the parity
-/// and manifest tests of `artic3d-diffusion`, this test needs them, and says so plainly when
-/// they are missing.
+/// The repository's random-weight CLIP parity fixtures (`fixtures/parity`, through
+/// `artic3d_testkit`), shared with the parity and manifest tests of `artic3d-diffusion`.
 fn fixtures() -> PathBuf {
-    let dir = root().join("../shared/fixtures/parity");
     for case in ["clip_vision", "clip_text_proj", "tokenizer"] {
-        assert!(
-            dir.join(case).is_dir(),
-            "CLIP parity fixtures not found: {} has no `{case}` (check the project out beside `../shared`)",
-            dir.display()
-        );
+        artic3d_testkit::parity_case(case);
     }
-    dir
+    artic3d_testkit::fixtures_dir().join("parity")
 }
 
 fn tiny_clip(dir: &Path) {

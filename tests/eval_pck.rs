@@ -2,36 +2,13 @@
 //! is the true posed mesh with the true cameras, lower under perturbation; and a constructed
 //! case where the reference's all-instance search gives a different (wrong) answer.
 //!
-//! Needs `../shared/data/fox/dev/clean` (or `ARTIC3D_FOX_DIR` pointing at a `dev` folder);
-//! skips with a message otherwise.
-
-use std::path::PathBuf;
+//! Needs the Fox dev set's `clean` folder (`artic3d_testkit::fox_dev_set`): skips with a
+//! visible `SKIPPED` line when it is absent, fails under `CI=true`.
 
 use artic3d::core::eval::{AnnotationSet, PckConfig, PckVariant, ProjectedInstance, keypoint_transfer_pck};
 use artic3d::render::{Camera, Faces, RasterSettings, hard_render, rasterize};
+use artic3d_testkit::npy;
 use candle_core::{Device, Tensor};
-
-fn fox_dev() -> Option<PathBuf> {
-    let dir = std::env::var_os("ARTIC3D_FOX_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/fox/dev"));
-    let clean = dir.join("clean");
-    if clean.join("gt.json").exists() {
-        Some(clean)
-    } else {
-        eprintln!("SKIPPED: Fox dev data not found at {} (set ARTIC3D_FOX_DIR)", clean.display());
-        None
-    }
-}
-
-fn read_npy_f32(path: &std::path::Path) -> Vec<f32> {
-    let bytes = std::fs::read(path).unwrap();
-    assert_eq!(&bytes[..6], b"\x93NUMPY");
-    let header_len = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
-    let header = std::str::from_utf8(&bytes[10..10 + header_len]).unwrap();
-    assert!(header.contains("'<f4'") && header.contains("False"), "{header}");
-    bytes[10 + header_len..].chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
-}
 
 fn gt_instances(clean: &std::path::Path, noise_px: f64) -> (Vec<ProjectedInstance>, AnnotationSet) {
     let ann = AnnotationSet::from_gt_json(&clean.join("gt.json")).unwrap();
@@ -43,7 +20,7 @@ fn gt_instances(clean: &std::path::Path, noise_px: f64) -> (Vec<ProjectedInstanc
     for (i, im) in gt["images"].as_array().unwrap().iter().enumerate() {
         let name = im["name"].as_str().unwrap().to_string();
         let cam: Camera = serde_json::from_value(im["camera"].clone()).unwrap();
-        let verts = read_npy_f32(&clean.join(im["aux"]["verts"].as_str().unwrap()));
+        let verts = npy::read_f32(&clean.join(im["aux"]["verts"].as_str().unwrap()));
         let nv = verts.len() / 3;
         let t = Tensor::from_vec(verts, (1, nv, 3), &Device::Cpu).unwrap();
         let screen = Camera::project(std::slice::from_ref(&cam), &t).unwrap();
@@ -68,7 +45,7 @@ fn gt_instances(clean: &std::path::Path, noise_px: f64) -> (Vec<ProjectedInstanc
 
 #[test]
 fn ground_truth_reconstruction_scores_100() {
-    let Some(clean) = fox_dev() else { return };
+    let Some(clean) = artic3d_testkit::fox_dev_set("clean") else { return };
     let (inst, ann) = gt_instances(&clean, 0.0);
     let r = keypoint_transfer_pck(&inst, &ann, &PckConfig::default()).unwrap();
     assert_eq!(r.pairs, 30 * 29);

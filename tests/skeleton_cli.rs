@@ -1,8 +1,8 @@
 //! `artic3d skeleton` on the Fox dev masks (four legs lifted in two mirrored pairs, a head
 //! and a tail branch), its errors, and `artic3d reconstruct` without `--skeleton`.
 //!
-//! The Fox dev part needs `../shared/data/fox/dev/clean` (or `ARTIC3D_FOX_DIR` pointing at a
-//! `dev` folder) and skips loudly without it.
+//! The Fox dev part needs the Fox dev set's `clean` folder (`artic3d_testkit::fox_dev_set`):
+//! it skips with a visible `SKIPPED` line when it is absent and fails under `CI=true`.
 
 use std::path::{Path, PathBuf};
 
@@ -31,13 +31,8 @@ fn children(s: &Skeleton) -> Vec<Vec<usize>> {
 
 #[test]
 fn fox_dev_masks_give_four_paired_legs_a_head_and_a_tail() {
-    let dev =
-        std::env::var_os("ARTIC3D_FOX_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("../shared/data/fox/dev"));
-    let masks = dev.join("clean/masks");
-    if !masks.is_dir() {
-        eprintln!("SKIPPED: Fox dev masks not found at {} (set ARTIC3D_FOX_DIR)", masks.display());
-        return;
-    }
+    let Some(clean) = artic3d_testkit::fox_dev_set("clean") else { return };
+    let masks = clean.join("masks");
     let out = scratch("fox");
     let run = skeleton_cmd(&masks, &out, &[]);
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));

@@ -5,7 +5,7 @@ use std::collections::HashMap;
 use artic3d_core::eval::{AnnotationSet, LASSIE_KEYPOINTS};
 
 fn write(name: &str, text: &str) -> std::path::PathBuf {
-    let p = std::env::temp_dir().join(format!("artic3d-ann-{}-{name}", std::process::id()));
+    let p = artic3d_testkit::scratch_dir("ann", name).join(name);
     std::fs::write(&p, text).unwrap();
     p
 }

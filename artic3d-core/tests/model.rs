@@ -2,29 +2,9 @@
 //! mirror maps and symmetrisation.
 
 use artic3d_core::{ArticulatedModel, PartMlps, SphereMesh, euler_to_matrix, mirror_map, sphere_tensor};
-use artic3d_skeleton::Skeleton;
+use artic3d_testkit::skeletons::quadruped;
 use candle_core::{DType, Device, IndexOp, Tensor};
 use rand::SeedableRng;
-
-fn quadruped() -> Skeleton {
-    Skeleton::new(
-        vec![
-            [0.0, 0.0, 0.0],
-            [0.0, 0.05, 0.2],
-            [0.0, 0.1, 0.3],
-            [-0.05, -0.25, 0.15],
-            [0.05, -0.25, 0.15],
-            [-0.05, -0.25, -0.15],
-            [0.05, -0.25, -0.15],
-            [0.0, 0.05, -0.3],
-        ],
-        vec![0, 0, 1, 0, 0, 0, 0, 0],
-        vec![0, 1, 2, 2, 3, 3, 4],
-        vec![0.3, 0.4, 0.15, 0.15, 0.2, 0.2, 0.1],
-        vec![1.2, 1.5, 1.3, 1.3, 1.2, 1.2, 1.1],
-    )
-    .unwrap()
-}
 
 #[test]
 fn icosphere_counts_order_and_orientation() {

@@ -5,30 +5,8 @@ use artic3d_core::{
     ArticulatedModel, InputImage, LossWeights, ReconstructConfig, StageConfig, Variable, mask_iou, reconstruct,
     render_masks,
 };
-use artic3d_skeleton::Skeleton;
+use artic3d_testkit::skeletons::synthetic_quadruped;
 use candle_core::{Device, Tensor};
-
-fn quadruped(azimuth: Vec<f64>) -> Skeleton {
-    let mut s = Skeleton::new(
-        vec![
-            [0.0, 0.0, 0.0],
-            [0.0, 0.05, 0.2],
-            [0.0, 0.12, 0.32],
-            [-0.06, -0.25, 0.15],
-            [0.06, -0.25, 0.15],
-            [-0.06, -0.25, -0.15],
-            [0.06, -0.25, -0.15],
-            [0.0, 0.08, -0.35],
-        ],
-        vec![0, 0, 1, 0, 0, 0, 0, 0],
-        vec![0, 1, 2, 2, 3, 3, 4],
-        vec![0.45, 0.35, 0.15, 0.15, 0.15, 0.15, 0.12],
-        vec![1.3, 1.5, 1.2, 1.2, 1.2, 1.2, 1.1],
-    )
-    .unwrap();
-    s.azimuth = azimuth;
-    s
-}
 
 /// GT bone offsets (Euler YZX): the front legs swing (both the same way, so that the left and
 /// right legs cannot trade places in a silhouette), the hind legs the other way, the tail lifts.
@@ -68,7 +46,7 @@ fn fits_silhouettes_and_recovers_limb_poses() {
     let n = 3;
     let size = 128;
     let az = vec![1.3, 1.7, 1.9];
-    let sk = quadruped(az.clone());
+    let sk = synthetic_quadruped(az.clone());
     let nb = sk.num_bones();
     // Ground truth: posed, tilted, slightly scaled.
     let gt = ArticulatedModel::new(&sk, n, &az, 1.0, 1, &dev).unwrap();

@@ -1,9 +1,8 @@
 //! The full-size openai/clip-vit-base-patch32 layout: building both towers from the
-//! manifest in `../shared/fixtures/manifests/` consumes every listed tensor with its listed
+//! manifest in the repository's `fixtures/manifests/` consumes every listed tensor with its listed
 //! shape (with a recording backend that allocates nothing), so a real download loads.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 
 use artic3d_diffusion::{ClipConfig, ClipTextModel, ClipVisionModel, Weights};
@@ -38,7 +37,7 @@ impl SimpleBackend for Recording {
 
 #[test]
 fn clip_vit_base_patch32_manifest_is_consumed_exactly() {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures/manifests/clip_vit_base_patch32");
+    let dir = artic3d_testkit::manifest_dir("clip_vit_base_patch32");
     let manifest: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("manifest.json")).expect("manifest.json")).unwrap();
     let shapes: BTreeMap<String, Vec<usize>> = manifest["tensors"]
@@ -71,11 +70,10 @@ fn clip_vit_base_patch32_manifest_is_consumed_exactly() {
 
 #[test]
 fn wrong_shape_and_missing_weights_are_typed_errors() {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures/parity/clip_vision");
+    let dir = artic3d_testkit::parity_case("clip_vision");
     let config = ClipConfig::from_file(&dir.join("config.json")).unwrap().vision.unwrap();
     let mut tensors = candle_core::safetensors::load(dir.join("model.safetensors"), &Device::Cpu).unwrap();
-    let tmp = std::env::temp_dir().join(format!("artic3d-clip-bad-{}", std::process::id()));
-    std::fs::create_dir_all(&tmp).unwrap();
+    let tmp = artic3d_testkit::scratch_dir("clip", "bad");
     // Wrong shape.
     let mut bad = tensors.clone();
     bad.insert("visual_projection.weight".into(), Tensor::zeros((3, 5), DType::F32, &Device::Cpu).unwrap());
@@ -102,13 +100,13 @@ fn wrong_shape_and_missing_weights_are_typed_errors() {
 
 #[test]
 fn inputs_of_the_wrong_shape_are_refused() {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures/parity/clip_vision");
+    let dir = artic3d_testkit::parity_case("clip_vision");
     let config = ClipConfig::from_file(&dir.join("config.json")).unwrap().vision.unwrap();
     let w = Weights::load(&dir.join("model.safetensors"), DType::F32, &Device::Cpu).unwrap();
     let model = ClipVisionModel::new(&w, &config).unwrap();
     let px = Tensor::zeros((1, 3, 40, 40), DType::F32, &Device::Cpu).unwrap();
     assert!(model.forward(&px).unwrap_err().to_string().contains("expects"));
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures/parity/clip_text_proj");
+    let dir = artic3d_testkit::parity_case("clip_text_proj");
     let config = ClipConfig::from_file(&dir.join("config.json")).unwrap().text.unwrap();
     let w = Weights::load(&dir.join("model.safetensors"), DType::F32, &Device::Cpu).unwrap();
     let model = ClipTextModel::new(&w, &config).unwrap();

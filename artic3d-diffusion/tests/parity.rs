@@ -1,5 +1,5 @@
 //! Parity with the reference libraries on the random-weight fixtures of
-//! `../shared/fixtures/parity/` (plus `ARTIC3D_PARITY_DIR` when set), following the fixtures
+//! the repository's `fixtures/parity/` (plus `ARTIC3D_PARITY_DIR` when set), following the fixtures
 //! README: discover every `case.json`, dispatch on `kind`, build the model from the case's
 //! `config.json`, compare every output with `|y - y_ref| <= atol + rtol·|y_ref|`.
 //!
@@ -10,6 +10,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use artic3d_diffusion::{ClipConfig, ClipPadding, ClipTextModel, ClipTokenizer, ClipVisionModel, Weights};
+use artic3d_testkit::{parity_kinds, parity_roots};
 use candle_core::{DType, Device, Tensor};
 use serde_json::Value;
 
@@ -18,17 +19,9 @@ const IMPLEMENTED: &[&str] = &["clip_vision", "clip_text_proj", "tokenizer"];
 /// Kinds of models that arrive with later issues (SD 2.1 for DASS; DINO features).
 const PENDING: &[&str] = &["unet", "vae_encode", "vae_decode", "clip_text", "vit_dino", "dinov2"];
 
-fn fixture_roots() -> Vec<PathBuf> {
-    let mut roots = vec![PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures/parity")];
-    if let Some(extra) = std::env::var_os("ARTIC3D_PARITY_DIR") {
-        roots.push(PathBuf::from(extra));
-    }
-    roots
-}
-
 fn cases() -> Vec<(PathBuf, Value)> {
     let mut out = Vec::new();
-    for root in fixture_roots() {
+    for root in parity_roots() {
         let rd = std::fs::read_dir(&root).unwrap_or_else(|e| panic!("parity fixtures {}: {e}", root.display()));
         let mut dirs: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).collect();
         dirs.sort();
@@ -40,12 +33,8 @@ fn cases() -> Vec<(PathBuf, Value)> {
             }
         }
     }
-    assert!(!out.is_empty(), "no parity cases found under {:?}", fixture_roots());
+    assert!(!out.is_empty(), "no parity cases found under {:?}", parity_roots());
     out
-}
-
-fn selected_kinds() -> Option<Vec<String>> {
-    std::env::var("ARTIC3D_PARITY_KINDS").ok().map(|s| s.split(',').map(|k| k.trim().to_string()).collect())
 }
 
 fn io(dir: &Path, case: &Value) -> HashMap<String, Tensor> {
@@ -143,7 +132,7 @@ fn run_tokenizer(dir: &Path, case: &Value) -> Vec<(String, f64)> {
 
 #[test]
 fn parity_with_reference_libraries() {
-    let only = selected_kinds();
+    let only = parity_kinds();
     let mut ran = 0;
     let mut failures = Vec::new();
     for (dir, case) in cases() {

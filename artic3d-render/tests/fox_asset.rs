@@ -1,33 +1,13 @@
 //! The glTF loader, skinning, cameras and the hard rasterizer against the Fox development
 //! set's exact ground truth (posed vertices, masks and face-id maps rendered by an
-//! independent generator). Needs `../shared/data/fox`; skips loudly when it is absent.
-
-use std::path::PathBuf;
+//! independent generator). Needs the Fox data (`artic3d_testkit::fox_root`): skips with a
+//! visible `SKIPPED` line when it is absent, fails under `CI=true`.
 
 use artic3d_render::asset::Asset;
 use artic3d_render::{Camera, Faces, RasterSettings, hard_render, rasterize};
+use artic3d_testkit::fox_root;
+use artic3d_testkit::npy;
 use candle_core::{Device, Tensor};
-
-fn fox_dir() -> Option<PathBuf> {
-    let dir = std::env::var_os("ARTIC3D_FOX_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/fox"));
-    if dir.join("dev/clean/gt.json").exists() {
-        Some(dir)
-    } else {
-        eprintln!("\n*** SKIPPED: Fox development data not found at {} (set ARTIC3D_FOX_DIR) ***\n", dir.display());
-        None
-    }
-}
-
-fn read_npy_f32(path: &std::path::Path) -> Vec<f32> {
-    let bytes = std::fs::read(path).unwrap();
-    assert_eq!(&bytes[..6], b"\x93NUMPY");
-    let header_len = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
-    let header = std::str::from_utf8(&bytes[10..10 + header_len]).unwrap();
-    assert!(header.contains("'<f4'"), "{header}");
-    bytes[10 + header_len..].chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
-}
 
 fn json(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
@@ -35,7 +15,7 @@ fn json(path: &std::path::Path) -> serde_json::Value {
 
 #[test]
 fn skinning_reproduces_the_ground_truth_posed_vertices() {
-    let Some(dir) = fox_dir() else { return };
+    let Some(dir) = fox_root() else { return };
     let asset = Asset::load(&dir.join("Fox.glb")).unwrap();
     assert_eq!(asset.positions.len(), 1728);
     assert_eq!(asset.faces.len(), 576);
@@ -53,7 +33,7 @@ fn skinning_reproduces_the_ground_truth_posed_vertices() {
         let anim = asset.animation(img["animation"].as_str().unwrap()).unwrap();
         let posed = asset.pose(Some(anim), img["time"].as_f64().unwrap() as f32);
         let name = img["name"].as_str().unwrap();
-        let truth = read_npy_f32(&set.join(format!("aux/{name}_verts.npy")));
+        let truth = npy::read_f32(&set.join(format!("aux/{name}_verts.npy")));
         for (g, &w) in welded.iter().enumerate() {
             for c in 0..3 {
                 worst = worst.max((posed[g][c] - truth[w * 3 + c]).abs());
@@ -67,7 +47,7 @@ fn skinning_reproduces_the_ground_truth_posed_vertices() {
 
 #[test]
 fn hard_render_with_gt_cameras_reproduces_masks_and_face_ids() {
-    let Some(dir) = fox_dir() else { return };
+    let Some(dir) = fox_root() else { return };
     let asset = Asset::load(&dir.join("Fox.glb")).unwrap();
     let set = dir.join("dev/clean");
     let gt = json(&set.join("gt.json"));

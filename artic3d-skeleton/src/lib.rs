@@ -5,7 +5,7 @@
 //! symmetry, and the per-image initial azimuths. [`Skeleton`] reads and writes the reference
 //! implementation's JSON (plus a `version` field) and validates what it reads.
 //!
-//! [`discover`] finds a skeleton from the masks of a collection (Hi-LASSIE style: exact
+//! [`discover()`] finds a skeleton from the masks of a collection (Hi-LASSIE style: exact
 //! distance transform, thinning, junction tree, symmetric lifting).
 //!
 //! ```

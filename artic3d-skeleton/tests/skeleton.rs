@@ -2,28 +2,13 @@
 
 use artic3d_skeleton::{Skeleton, SkeletonError};
 
-/// A small quadruped: root (0), neck (1), head (2), two front legs (3, 4), two hind legs
-/// (5, 6) hanging from the root, tail (7).
+/// The test kit's small quadruped with left/right-asymmetric part scales (the mirror maps
+/// average them) and two azimuths.
 fn quadruped() -> Skeleton {
-    let joints = vec![
-        [0.0, 0.0, 0.0],
-        [0.0, 0.05, 0.2],
-        [0.0, 0.1, 0.3],
-        [-0.05, -0.25, 0.15],
-        [0.05, -0.25, 0.15],
-        [-0.05, -0.25, -0.15],
-        [0.05, -0.25, -0.15],
-        [0.0, 0.05, -0.3],
-    ];
-    let parents = vec![0, 0, 1, 0, 0, 0, 0, 0];
-    let mut s = Skeleton::new(
-        joints,
-        parents,
-        vec![0, 1, 2, 2, 3, 3, 4],
+    let mut s = artic3d_testkit::skeletons::quadruped_with_scales(
         vec![0.3, 0.4, 0.2, 0.1, 0.2, 0.2, 0.1],
         vec![1.2, 1.5, 1.3, 1.4, 1.3, 1.2, 1.1],
-    )
-    .unwrap();
+    );
     s.azimuth = vec![0.5, -1.0];
     s
 }

@@ -4,22 +4,13 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+/// The repository root, and fresh scratch folders (`scratch(prefix, name)`): the workspace's
+/// test kit.
+pub use artic3d_testkit::{scratch_dir as scratch, workspace_root as root};
+
 /// The `artic3d` binary.
 pub fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_artic3d"))
-}
-
-/// The repository root.
-pub fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// A fresh scratch folder, unique per test binary and `name`.
-pub fn scratch(prefix: &str, name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("artic3d-{prefix}-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 /// Copies the named demo images and their masks (`0000`…) into `dir/images`, `dir/masks`.
