@@ -8,24 +8,38 @@
 //! | module | crate | what works today |
 //! |---|---|---|
 //! | [`render`] | `artic3d-render` | differentiable rasterizer (soft silhouette, layered RGB), hard render, cameras, glTF loading and skinning, dataset synthesis |
-//! | [`core`] | `artic3d-core` | articulated model, losses, joint and instance stages, exports, evaluation |
+//! | [`core`] | `artic3d-core` | articulated model, losses, joint and instance stages, a run's artefacts in memory ([`core::export`]), evaluation: PCK, IoU, CLIP ([`core::eval`]), discovery on the inputs ([`core::discovery`]) |
 //! | [`skeleton`] | `artic3d-skeleton` | skeleton type, JSON, validation, symmetry, discovery from masks |
 //! | [`diffusion`] | `artic3d-diffusion` | CLIP ViT-B/32 (SD 2.1, DINO and DASS: not yet) |
 //!
-//! The facade itself holds the embeddable entry point [`Optimizer`] (a builder:
-//! images, masks, skeleton, config, seed, device, progress callback, cancel flag →
-//! [`Reconstruction`]), the run-folder layout ([`run_folder`]) and the evaluation of a run
-//! folder ([`evaluate`]). The `artic3d` binary (feature `cli`, on by default) offers
-//! `artic3d reconstruct`, `eval`, `synth` and `render`; see the README.
+//! The facade itself holds no algorithm: the embeddable entry point [`Optimizer`] (a
+//! builder: images, masks, skeleton, config, seed, device, progress callback, cancel flag →
+//! [`Reconstruction`], or [`Optimizer::run_to`] a run folder), the run-folder layout
+//! ([`run_folder`]: writing [`core::export::RunArtefacts`] as files, `run.toml`, reading
+//! instances back for [`run_folder::evaluate_run`]) and its [`Error`] type. Exports,
+//! overlays, novel views, evaluation (PCK, IoU, CLIP) and the discovery glue are in
+//! [`core`] ([`core::export`], [`core::eval`], [`core::discovery`]). The `artic3d` binary
+//! (feature `cli`, on by default) offers `artic3d reconstruct`, `eval`, `skeleton`, `synth`
+//! and `render`; see the README.
+//!
+//! ```no_run
+//! let report = artic3d::Optimizer::builder()
+//!     .images("photos/")
+//!     .masks("masks/")
+//!     .skeleton_file("skeleton.json")
+//!     .seed(7)
+//!     .build()?
+//!     .run_to("run/")?;
+//! println!("mean silhouette IoU {:.3}", report.mean_iou);
+//! # Ok::<(), artic3d::Error>(())
+//! ```
 //!
 //! ## Features
 //! - `cli` (default): the command-line program.
 //! - `cuda`, `metal`: forwarded to Candle.
 #![deny(missing_docs)]
 
-pub mod clip_eval;
-pub mod discovery;
-pub mod evaluate;
+mod error;
 mod optimizer;
 pub mod run_folder;
 
@@ -34,6 +48,7 @@ pub use artic3d_core::{ReconstructConfig, Reconstruction};
 pub use artic3d_diffusion as diffusion;
 pub use artic3d_render as render;
 pub use artic3d_skeleton as skeleton;
+pub use error::{Error, Result};
 pub use optimizer::{Optimizer, OptimizerBuilder, ProgressFn};
 
 /// Dependencies whose types appear in this crate's API, so embedders use matching versions.

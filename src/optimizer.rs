@@ -4,10 +4,13 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-use artic3d_core::{CoreError, Hooks, InputImage, Progress, ReconstructConfig, Reconstruction, read_collection};
+use artic3d_core::{Hooks, InputImage, Progress, ReconstructConfig, Reconstruction, read_collection};
 use artic3d_skeleton::Skeleton;
 use artic3d_skeleton::discover::{Discovery, DiscoveryConfig};
 use candle_core::Device;
+
+use crate::error::{Error, Result};
+use crate::run_folder::{RunFile, RunReport};
 
 /// A progress callback.
 pub type ProgressFn = Arc<dyn Fn(&Progress<'_>) + Send + Sync>;
@@ -25,7 +28,7 @@ pub type ProgressFn = Arc<dyn Fn(&Progress<'_>) + Send + Sync>;
 ///     .build()?
 ///     .run()?;
 /// println!("{} instances", rec.model.num_instances());
-/// # Ok::<(), artic3d::core::CoreError>(())
+/// # Ok::<(), artic3d::Error>(())
 /// ```
 #[derive(Default)]
 pub struct OptimizerBuilder {
@@ -48,6 +51,7 @@ pub struct Optimizer {
     inputs: Vec<InputImage>,
     skeleton: Skeleton,
     discovery: Option<Discovery>,
+    discovery_config: DiscoveryConfig,
     config: ReconstructConfig,
     seed: u64,
     device: Device,
@@ -86,11 +90,27 @@ impl Optimizer {
         self.seed
     }
 
+    /// The settings of skeleton discovery (used when the skeleton was discovered).
+    pub fn discovery_config(&self) -> &DiscoveryConfig {
+        &self.discovery_config
+    }
+
+    /// Everything needed to repeat this run (`run.toml`): the seed, the configuration and,
+    /// when the skeleton was discovered, the discovery settings and the reference image.
+    pub fn run_file(&self) -> RunFile {
+        let mut file = RunFile::new(self.config.clone(), self.seed);
+        if let Some(d) = &self.discovery {
+            file.reference = self.inputs.get(d.reference).map(|i| i.name.clone());
+            file.discovery = Some(self.discovery_config.clone());
+        }
+        file
+    }
+
     /// Runs every stage.
     ///
     /// # Errors
     /// Tensor errors, a non-finite loss, or cancellation.
-    pub fn run(&self) -> Result<Reconstruction, CoreError> {
+    pub fn run(&self) -> Result<Reconstruction> {
         let progress = self.progress.clone();
         let cb = move |p: &Progress<'_>| {
             if let Some(f) = &progress {
@@ -98,7 +118,29 @@ impl Optimizer {
             }
         };
         let hooks = Hooks { progress: Some(&cb), cancel: self.cancel.as_deref() };
-        artic3d_core::reconstruct(&self.inputs, &self.skeleton, &self.config, self.seed, &self.device, hooks)
+        Ok(artic3d_core::reconstruct(&self.inputs, &self.skeleton, &self.config, self.seed, &self.device, hooks)?)
+    }
+
+    /// Runs every stage and writes the run folder `out` ([`crate::run_folder::write`]);
+    /// returns the report.
+    ///
+    /// ```no_run
+    /// let report = artic3d::Optimizer::builder()
+    ///     .images("photos/")
+    ///     .masks("masks/")
+    ///     .skeleton_file("skeleton.json")
+    ///     .build()?
+    ///     .run_to("run/")?;
+    /// println!("mean IoU {:.3}", report.mean_iou);
+    /// # Ok::<(), artic3d::Error>(())
+    /// ```
+    ///
+    /// # Errors
+    /// As [`Optimizer::run`], and I/O errors.
+    pub fn run_to(&self, out: impl AsRef<Path>) -> Result<RunReport> {
+        let start = std::time::Instant::now();
+        let rec = self.run()?;
+        crate::run_folder::write(out.as_ref(), self, &rec, start.elapsed().as_secs_f64())
     }
 }
 
@@ -128,7 +170,7 @@ impl OptimizerBuilder {
     }
 
     /// A skeleton JSON file. Without a skeleton or a file, the skeleton is discovered from
-    /// the masks ([`crate::discovery`]).
+    /// the masks ([`artic3d_core::discovery::discover_inputs`]).
     pub fn skeleton_file(mut self, path: impl AsRef<Path>) -> Self {
         self.skeleton_file = Some(path.as_ref().to_path_buf());
         self
@@ -170,7 +212,7 @@ impl OptimizerBuilder {
         self
     }
 
-    /// A flag that stops the run (with [`CoreError::Cancelled`]) when set.
+    /// A flag that stops the run (with [`artic3d_core::CoreError::Cancelled`]) when set.
     pub fn cancel_flag(mut self, flag: Arc<AtomicBool>) -> Self {
         self.cancel = Some(flag);
         self
@@ -181,20 +223,19 @@ impl OptimizerBuilder {
     /// # Errors
     /// Missing images or masks; unreadable files; an invalid configuration; a skeleton that
     /// cannot be read or discovered.
-    pub fn build(self) -> Result<Optimizer, CoreError> {
+    pub fn build(self) -> Result<Optimizer> {
         let inputs = match (self.inputs, &self.images) {
             (Some(i), _) => i,
             (None, Some(dir)) => {
-                let masks = self.masks.as_ref().ok_or_else(|| {
-                    CoreError::Input("masks are required (automatic DINO masks are not implemented yet)".into())
-                })?;
+                let masks = self.masks.as_ref().ok_or_else(|| Error::NoMasks { images: dir.clone() })?;
                 read_collection(dir, masks)?
             }
-            (None, None) => return Err(CoreError::Input("no images given".into())),
+            (None, None) => return Err(Error::NoImages),
         };
         let config = self.config.unwrap_or_default();
         config.validate()?;
         let mut discovery = None;
+        let discovery_config = self.discovery_config.unwrap_or_default();
         let skeleton = match (self.skeleton, &self.skeleton_file) {
             (Some(s), _) => s,
             (None, Some(p)) => Skeleton::from_json_file(p)?,
@@ -202,11 +243,11 @@ impl OptimizerBuilder {
                 // Discovery from the masks. Its azimuth ramp is dropped: without part
                 // clusters it cannot tell left from right, and the optimiser's own pose
                 // search is stronger.
-                let d = crate::discovery::discover_inputs(
+                let d = artic3d_core::discovery::discover_inputs(
                     &inputs,
                     self.reference.as_deref(),
                     config.crop_margin,
-                    &self.discovery_config.unwrap_or_default(),
+                    &discovery_config,
                 )?;
                 let mut s = d.skeleton.clone();
                 s.azimuth.clear();
@@ -219,6 +260,7 @@ impl OptimizerBuilder {
             inputs,
             skeleton,
             discovery,
+            discovery_config,
             config,
             seed: self.seed,
             device: self.device.unwrap_or(Device::Cpu),

@@ -113,8 +113,8 @@ fn eval_computes_clip_similarity_over_36_views() {
         }
     }
     // The renders the scores come from are real pictures of the instance.
-    let instances = artic3d::evaluate::load_instances(&run).unwrap();
-    let renders = artic3d::clip_eval::orbit_renders(&instances[0], 64).unwrap();
+    let instances = artic3d::run_folder::load_instances(&run).unwrap();
+    let renders = artic3d::core::eval::orbit_renders(&instances[0], 64).unwrap();
     assert_eq!(renders.len(), 36);
     for r in [&renders[0], &renders[9], &renders[18]] {
         let covered = r.pixels().filter(|p| p.0 != [255, 255, 255]).count();

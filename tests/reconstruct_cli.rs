@@ -79,8 +79,7 @@ fn writes_a_complete_run_folder() {
     }
     assert!(counts.windows(2).all(|w| w[0] == w[1]));
     // The resolved configuration round-trips: the run can be repeated from its run.toml.
-    let text = std::fs::read_to_string(run.join("run.toml")).unwrap();
-    let cfg2 = artic3d::run_folder::config_from_toml(&text).unwrap();
+    let cfg2 = artic3d::run_folder::read_run_file(&run.join("run.toml")).unwrap().config;
     assert_eq!(cfg2.size, 64);
     if let Some(validator) = std::env::var_os("ARTIC3D_GLTF_VALIDATOR") {
         let out = std::process::Command::new("node").arg(validator).args(&glbs).output().unwrap();

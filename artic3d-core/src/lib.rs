@@ -7,6 +7,7 @@
 
 mod config;
 mod data;
+pub mod discovery;
 mod error;
 mod euler;
 pub mod eval;

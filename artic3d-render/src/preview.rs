@@ -38,10 +38,63 @@ pub fn shade_textured(
     light: Option<Vec3>,
     rgb: &mut [f32],
 ) {
+    shade(&asset.faces, verts, cam, frame, light, rgb, |f, tri, w| {
+        let mut uv = [0.0f32; 2];
+        let mut vc = [0.0f32; 3];
+        for j in 0..3 {
+            let t = asset.uvs[tri[j] as usize];
+            uv[0] += w[j] * t[0];
+            uv[1] += w[j] * t[1];
+            let k = asset.colors.get(tri[j] as usize).copied().unwrap_or([1.0; 3]);
+            for ch in 0..3 {
+                vc[ch] += w[j] * k[ch];
+            }
+        }
+        let col = asset.color_at(f, uv);
+        [0, 1, 2].map(|ch| col[ch] * vc[ch])
+    });
+}
+
+/// Paints per-vertex colours (`colors[v]`, linear RGB, perspective-correct interpolation)
+/// into `rgb` (`[H, W, 3]`) at every covered pixel of `frame`, with the shading of
+/// [`shade_textured`]: with a `light` direction flat two-sided Lambert (ambient 0.45 +
+/// diffuse 0.55), else unlit. `faces` are the triangles `frame` was rendered with.
+pub fn shade_vertex_colors(
+    faces: &[[u32; 3]],
+    verts: &[Vec3],
+    colors: &[[f32; 3]],
+    cam: &Camera,
+    frame: &HardFrame,
+    light: Option<Vec3>,
+    rgb: &mut [f32],
+) {
+    shade(faces, verts, cam, frame, light, rgb, |_, tri, w| {
+        let mut vc = [0.0f32; 3];
+        for j in 0..3 {
+            let k = colors.get(tri[j] as usize).copied().unwrap_or([1.0; 3]);
+            for ch in 0..3 {
+                vc[ch] += w[j] * k[ch];
+            }
+        }
+        vc
+    });
+}
+
+/// The shading loop: per covered pixel, `color(face, triangle, weights)` (perspective-correct
+/// barycentric weights that sum to one) times the Lambert factor, clamped to `[0, 1]`.
+fn shade(
+    faces: &[[u32; 3]],
+    verts: &[Vec3],
+    cam: &Camera,
+    frame: &HardFrame,
+    light: Option<Vec3>,
+    rgb: &mut [f32],
+    color: impl Fn(usize, [u32; 3], [f32; 3]) -> [f32; 3],
+) {
     let m = cam.world_to_camera();
     for (p, id) in frame.face_ids.iter().enumerate() {
         let Some(f) = *id else { continue };
-        let tri = asset.faces[f as usize];
+        let tri = faces[f as usize];
         let [a, b, c] = tri.map(|i| verts[i as usize]);
         let n = (b - a).cross(c - a).normalize_or_zero();
         let lambert = light.map_or(1.0, |l| 0.45 + 0.55 * n.dot(l).abs());
@@ -52,20 +105,9 @@ pub fn shade_textured(
         let bs = frame.bary[p];
         let wts = [bs[0] / z[0], bs[1] / z[1], bs[2] / z[2]];
         let sum = (wts[0] + wts[1] + wts[2]).max(1e-20);
-        let mut uv = [0.0f32; 2];
-        let mut vc = [0.0f32; 3];
-        for j in 0..3 {
-            let t = asset.uvs[tri[j] as usize];
-            uv[0] += wts[j] / sum * t[0];
-            uv[1] += wts[j] / sum * t[1];
-            let k = asset.colors.get(tri[j] as usize).copied().unwrap_or([1.0; 3]);
-            for ch in 0..3 {
-                vc[ch] += wts[j] / sum * k[ch];
-            }
-        }
-        let col = asset.color_at(f as usize, uv);
+        let col = color(f as usize, tri, [wts[0] / sum, wts[1] / sum, wts[2] / sum]);
         for ch in 0..3 {
-            rgb[p * 3 + ch] = (col[ch] * vc[ch] * lambert).clamp(0.0, 1.0);
+            rgb[p * 3 + ch] = (col[ch] * lambert).clamp(0.0, 1.0);
         }
     }
 }

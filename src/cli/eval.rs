@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use artic3d::core::eval::AnnotationSet;
-use artic3d::evaluate::{ClipOutcome, EvalOptions};
+use artic3d::core::eval::{AnnotationSet, ClipOutcome};
+use artic3d::run_folder::{EvalOptions, evaluate_run, write_eval_report};
 use clap::Args;
 
 #[derive(Debug, Args)]
@@ -54,11 +54,8 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         clip: clip.as_ref(),
         class_name: a.class_name.as_deref(),
     };
-    let report = artic3d::evaluate::evaluate_run(&a.run, &ann, &options)?;
-    let json = serde_json::to_string_pretty(&report)?;
-    let out = a.run.join("eval.json");
-    std::fs::write(out.with_extension("json.tmp"), json)?;
-    std::fs::rename(out.with_extension("json.tmp"), &out)?;
+    let report = evaluate_run(&a.run, &ann, &options)?;
+    let out = write_eval_report(&a.run, &report)?;
     println!(
         "{} instances, {} ordered pairs, {} valid keypoint matches",
         report.instances.len(),

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 
 use anyhow::{Context, bail};
+use artic3d::run_folder::RunFile;
 use artic3d::{Optimizer, ReconstructConfig};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -30,15 +31,16 @@ pub struct ReconstructArgs {
     /// Reference image of skeleton discovery (default: the most side-on, most complete mask).
     #[arg(long)]
     reference: Option<String>,
-    /// A TOML configuration (a `run.toml` of an earlier run works); overrides --preset.
+    /// A TOML configuration, or the `run.toml` of an earlier run (its seed, discovery
+    /// settings and reference image too, unless given here); overrides --preset.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Configuration preset.
     #[arg(long, value_enum, default_value = "fast")]
     preset: Preset,
-    /// Random seed.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    /// Random seed (default: the --config run file's, else 0).
+    #[arg(long)]
+    seed: Option<u64>,
     /// Output run folder.
     #[arg(long)]
     out: PathBuf,
@@ -48,25 +50,33 @@ pub struct ReconstructArgs {
 }
 
 pub fn run(a: ReconstructArgs) -> anyhow::Result<()> {
-    let config = match &a.config {
-        Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            artic3d::run_folder::config_from_toml(&text).with_context(|| format!("parsing {}", p.display()))?
-        }
-        None => match a.preset {
-            Preset::Fast => ReconstructConfig::fast(),
-            Preset::Paper => ReconstructConfig::paper(),
-        },
+    let file = match &a.config {
+        Some(p) => artic3d::run_folder::read_run_file(p).context("reading the configuration")?,
+        None => RunFile::new(
+            match a.preset {
+                Preset::Fast => ReconstructConfig::fast(),
+                Preset::Paper => ReconstructConfig::paper(),
+            },
+            0,
+        ),
     };
     let bar: Arc<Mutex<Option<(String, ProgressBar)>>> = Arc::new(Mutex::new(None));
     let quiet = a.quiet;
     let bar2 = bar.clone();
-    let mut builder = Optimizer::builder().images(&a.images).config(config).seed(a.seed);
-    match (&a.skeleton, &a.reference) {
-        (Some(_), Some(_)) => bail!("--reference picks the discovery reference; it cannot be used with --skeleton"),
-        (Some(s), None) => builder = builder.skeleton_file(s),
+    let seed = a.seed.or(file.seed).unwrap_or(0);
+    let mut builder = Optimizer::builder().images(&a.images).config(file.config).seed(seed);
+    match (&a.skeleton, a.reference.as_ref().or(file.reference.as_ref())) {
+        (Some(_), Some(_)) if a.reference.is_some() => {
+            bail!("--reference picks the discovery reference; it cannot be used with --skeleton")
+        }
+        (Some(s), _) => builder = builder.skeleton_file(s),
         (None, Some(r)) => builder = builder.reference(r.clone()),
         (None, None) => {}
+    }
+    if a.skeleton.is_none()
+        && let Some(d) = file.discovery
+    {
+        builder = builder.discovery_config(d);
     }
     if let Some(m) = &a.masks {
         builder = builder.masks(m);

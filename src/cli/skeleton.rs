@@ -3,7 +3,8 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use artic3d::discovery::{discover_masks, read_clusters, read_masks, write_discovery};
+use artic3d::core::discovery::{discover_masks, read_clusters, read_masks};
+use artic3d::run_folder::write_discovery;
 use artic3d::skeleton::discover::DiscoveryConfig;
 use clap::Args;
 

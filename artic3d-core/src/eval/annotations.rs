@@ -89,17 +89,14 @@ impl AnnotationSet {
     /// I/O or JSON errors, or keypoint lists of the wrong length.
     pub fn from_gt_json(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(crate::error::io_err(path))?;
-        let f: GtFile =
-            serde_json::from_str(&text).map_err(|e| CoreError::Format(format!("{}: {e}", path.display())))?;
+        let f: GtFile = serde_json::from_str(&text).map_err(crate::error::json_err(path.display()))?;
         let k = f.keypoint_names.len();
         for im in &f.images {
             if im.keypoints.len() != k {
-                return Err(CoreError::Format(format!(
-                    "{}: image {} has {} keypoints, expected {k}",
-                    path.display(),
-                    im.name,
-                    im.keypoints.len()
-                )));
+                return Err(CoreError::Annotations {
+                    path: path.to_path_buf(),
+                    message: format!("image {} has {} keypoints, expected {k}", im.name, im.keypoints.len()),
+                });
             }
         }
         Ok(Self {
@@ -121,7 +118,7 @@ impl AnnotationSet {
     /// # Errors
     /// I/O or CSV errors, an unknown keypoint label, or an image without a size.
     pub fn from_lassie_csv(path: &Path, occluded: bool, sizes: &HashMap<String, (u32, u32)>) -> Result<Self> {
-        let fmt = |e: String| CoreError::Format(format!("{}: {e}", path.display()));
+        let fmt = |message: String| CoreError::Annotations { path: path.to_path_buf(), message };
         let mut rdr = csv::Reader::from_path(path).map_err(|e| fmt(e.to_string()))?;
         let headers = rdr.headers().map_err(|e| fmt(e.to_string()))?.clone();
         let col = |name: &str| headers.iter().position(|h| h == name).ok_or_else(|| fmt(format!("no `{name}` column")));

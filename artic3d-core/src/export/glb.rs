@@ -47,7 +47,7 @@ fn f32_bytes(v: impl IntoIterator<Item = f32>) -> Vec<u8> {
 /// An empty mesh or a serialisation failure.
 pub fn glb_bytes(mesh: &ExportMesh, generator: &str) -> Result<Vec<u8>> {
     if mesh.positions.is_empty() || mesh.faces.is_empty() || mesh.nodes.is_empty() {
-        return Err(CoreError::Format("cannot export an empty mesh".into()));
+        return Err(CoreError::EmptyMesh { what: "GLB".into() });
     }
     let n = mesh.positions.len();
     let mut b = Builder { bin: Vec::new(), views: Vec::new(), accessors: Vec::new() };
@@ -130,7 +130,7 @@ pub fn glb_bytes(mesh: &ExportMesh, generator: &str) -> Result<Vec<u8>> {
         "bufferViews": b.views,
         "buffers": [{"byteLength": b.bin.len()}],
     });
-    let mut text = serde_json::to_vec(&doc).map_err(|e| CoreError::Format(e.to_string()))?;
+    let mut text = serde_json::to_vec(&doc).map_err(crate::error::json_err("GLB JSON chunk"))?;
     while !text.len().is_multiple_of(4) {
         text.push(b' ');
     }
@@ -139,5 +139,5 @@ pub fn glb_bytes(mesh: &ExportMesh, generator: &str) -> Result<Vec<u8>> {
         json: Cow::Owned(text),
         bin: Some(Cow::Owned(b.bin)),
     };
-    glb.to_vec().map_err(|e| CoreError::Format(format!("GLB: {e}")))
+    glb.to_vec().map_err(|source| CoreError::Glb { what: "GLB".into(), source })
 }

@@ -1,19 +1,25 @@
 use std::fmt::Write as _;
-use std::path::Path;
 
 use super::rig::ExportMesh;
-use crate::error::{CoreError, Result};
 
 /// Texels per side of each face's cell in the baked atlas.
 const CELL: usize = 4;
 
-/// Writes `STEM.obj`, `STEM.mtl` and `STEM.png` into `dir`: the mesh with per-face UVs into
-/// a baked texture atlas (each face owns a 4 × 4 cell holding its vertex colours
-/// interpolated barycentrically), so any OBJ viewer shows the colours.
-///
-/// # Errors
-/// I/O errors.
-pub fn write_obj(mesh: &ExportMesh, dir: &Path, stem: &str) -> Result<()> {
+/// A mesh as Wavefront OBJ, in memory: `STEM.obj`, `STEM.mtl` and the texture `STEM.png`.
+#[derive(Clone, Debug)]
+pub struct ObjFiles {
+    /// The `STEM.obj` text.
+    pub obj: String,
+    /// The `STEM.mtl` text (its `map_Kd` names `STEM.png`).
+    pub mtl: String,
+    /// The baked texture atlas, `STEM.png`.
+    pub atlas: image::RgbImage,
+}
+
+/// The mesh as OBJ + MTL + texture atlas for files named `STEM.*`: per-face UVs into a
+/// baked texture atlas (each face owns a 4 × 4 cell holding its vertex colours interpolated
+/// barycentrically), so any OBJ viewer shows the colours.
+pub fn obj_files(mesh: &ExportMesh, stem: &str) -> ObjFiles {
     let nf = mesh.faces.len();
     let cells = (nf as f64).sqrt().ceil() as usize;
     let side = cells * CELL;
@@ -74,18 +80,5 @@ pub fn write_obj(mesh: &ExportMesh, dir: &Path, stem: &str) -> Result<()> {
         );
     }
     let mtl = format!("newmtl animal\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 1\nmap_Kd {stem}.png\n");
-    let write = |name: String, bytes: &[u8]| -> Result<()> {
-        let path = dir.join(&name);
-        let tmp = dir.join(format!("{name}.tmp"));
-        let io = |source| CoreError::Io { path: path.clone(), source };
-        std::fs::write(&tmp, bytes).map_err(io)?;
-        std::fs::rename(&tmp, &path).map_err(io)
-    };
-    let mut png = Vec::new();
-    atlas
-        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .map_err(|e| CoreError::Image { path: dir.join(format!("{stem}.png")), message: e.to_string() })?;
-    write(format!("{stem}.png"), &png)?;
-    write(format!("{stem}.mtl"), mtl.as_bytes())?;
-    write(format!("{stem}.obj"), obj.as_bytes())
+    ObjFiles { obj, mtl, atlas }
 }

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 /// assert_eq!(c.junction_merge, 0.8);
 /// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct DiscoveryConfig {
     /// Junctions closer than this × the wider one's inscribed radius merge (reference 0.8).
     pub junction_merge: f64,

@@ -1,13 +1,15 @@
-//! Skeleton discovery on files: masks (and optional part-cluster label maps) are cut to the
-//! optimiser's square working crop ([`artic3d_core::mask_crop`], the configuration's
-//! `crop_margin`), resampled to 512² and handed to [`artic3d_skeleton::discover`], so the
-//! discovered joints are in the units the optimiser uses whatever the input sizes. Also the
-//! overlay PNG.
+//! Skeleton discovery on the optimiser's inputs: masks (and optional part-cluster label
+//! maps) are cut to the optimiser's square working crop ([`crate::mask_box_crop`], the
+//! configuration's `crop_margin`), resampled to 512² and handed to
+//! [`artic3d_skeleton::discover::discover`], so the discovered joints are in the units the
+//! optimiser uses whatever the input sizes. Also the overlay image of a discovery.
 
 use std::path::{Path, PathBuf};
 
-use artic3d_core::{CoreError, InputImage, mask_box_crop};
 use artic3d_skeleton::discover::{Discovery, DiscoveryConfig, LabelMask, discover, overlay_rgb};
+
+use crate::data::{InputImage, mask_box_crop};
+use crate::error::{CoreError, Result};
 
 /// Side of the square masks discovery works on (the reference's label-mask size).
 pub const DISCOVERY_SIZE: usize = 512;
@@ -28,8 +30,8 @@ fn image_err(path: &Path, e: impl std::fmt::Display) -> CoreError {
     CoreError::Image { path: path.to_path_buf(), message: e.to_string() }
 }
 
-fn pngs(dir: &Path) -> Result<Vec<PathBuf>, CoreError> {
-    let rd = std::fs::read_dir(dir).map_err(|source| CoreError::Io { path: dir.to_path_buf(), source })?;
+fn pngs(dir: &Path) -> Result<Vec<PathBuf>> {
+    let rd = std::fs::read_dir(dir).map_err(crate::error::io_err(dir))?;
     let mut files: Vec<PathBuf> = rd
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")))
@@ -45,7 +47,7 @@ fn pngs(dir: &Path) -> Result<Vec<PathBuf>, CoreError> {
 ///
 /// # Errors
 /// An unreadable folder or image, or a folder without PNGs.
-pub fn read_masks(dir: &Path) -> Result<Vec<MaskFile>, CoreError> {
+pub fn read_masks(dir: &Path) -> Result<Vec<MaskFile>> {
     pngs(dir)?
         .into_iter()
         .map(|p| {
@@ -66,19 +68,18 @@ pub fn read_masks(dir: &Path) -> Result<Vec<MaskFile>, CoreError> {
 ///
 /// # Errors
 /// A missing or unreadable map, or one whose size differs from its mask.
-pub fn read_clusters(dir: &Path, masks: &[MaskFile]) -> Result<Vec<Vec<u8>>, CoreError> {
+pub fn read_clusters(dir: &Path, masks: &[MaskFile]) -> Result<Vec<Vec<u8>>> {
     masks
         .iter()
         .map(|m| {
             let p = dir.join(format!("{}.png", m.name));
             let img = image::open(&p).map_err(|e| image_err(&p, e))?.to_luma8();
             if img.dimensions() != (m.width, m.height) {
-                return Err(CoreError::Input(format!(
-                    "{}: cluster map is {:?}, the mask is {:?}",
-                    p.display(),
-                    img.dimensions(),
-                    (m.width, m.height)
-                )));
+                return Err(CoreError::ImageSize {
+                    what: format!("{} (cluster map)", p.display()),
+                    expected: (m.width, m.height),
+                    got: img.dimensions(),
+                });
             }
             Ok(img.pixels().zip(&m.mask).map(|(q, &f)| if f > 0.0 { q.0[0] } else { 0 }).collect())
         })
@@ -110,14 +111,14 @@ pub fn crop_labels(name: &str, mask: &[f32], labels: Option<&[u8]>, width: u32, 
 /// Discovers a skeleton from masks (and clusters) already in memory.
 ///
 /// # Errors
-/// See [`artic3d_skeleton::discover`].
+/// See [`artic3d_skeleton::discover::discover`].
 pub fn discover_masks(
     masks: &[MaskFile],
     clusters: Option<&[Vec<u8>]>,
     reference: Option<&str>,
     margin: f64,
     config: &DiscoveryConfig,
-) -> Result<Discovery, CoreError> {
+) -> Result<Discovery> {
     let label_masks: Vec<LabelMask> = masks
         .iter()
         .enumerate()
@@ -129,40 +130,31 @@ pub fn discover_masks(
 /// Discovers a skeleton from the optimiser's inputs (masks only).
 ///
 /// # Errors
-/// See [`artic3d_skeleton::discover`].
+/// See [`artic3d_skeleton::discover::discover`].
 pub fn discover_inputs(
     inputs: &[InputImage],
     reference: Option<&str>,
     margin: f64,
     config: &DiscoveryConfig,
-) -> Result<Discovery, CoreError> {
+) -> Result<Discovery> {
     let label_masks: Vec<LabelMask> =
         inputs.iter().map(|i| crop_labels(&i.name, &i.mask, None, i.width, i.height, margin)).collect();
     Ok(discover(&label_masks, false, reference, config)?)
 }
 
-/// Writes `DIR/skeleton.json` and `DIR/skeleton_overlay.png` (the reference mask, its pixel
-/// skeleton, bones coloured by part, joints; see [`overlay_rgb`]), each atomically.
+/// The overlay image of a discovery: the reference mask, its pixel skeleton, bones coloured
+/// by part, joints (see [`overlay_rgb`]).
 ///
 /// # Errors
-/// I/O errors.
-pub fn write_discovery(dir: &Path, d: &Discovery) -> Result<(), CoreError> {
-    std::fs::create_dir_all(dir).map_err(|source| CoreError::Io { path: dir.to_path_buf(), source })?;
-    d.skeleton.write_json_file(dir.join("skeleton.json"))?;
-    write_overlay(&dir.join("skeleton_overlay.png"), d)
-}
-
-/// Writes the overlay PNG of a discovery.
-///
-/// # Errors
-/// I/O errors.
-pub fn write_overlay(path: &Path, d: &Discovery) -> Result<(), CoreError> {
+/// An overlay whose pixel count does not match the skeleton image's size.
+pub fn discovery_overlay(d: &Discovery) -> Result<image::RgbImage> {
     let sk = &d.skeleton_2d;
     let clusters = d.clusters_2d();
     let rgb = overlay_rgb(&d.reference_mask.labels, sk, &clusters);
-    let img = image::RgbImage::from_raw(sk.width as u32, sk.height as u32, rgb)
-        .ok_or_else(|| CoreError::Format("overlay size".into()))?;
-    let tmp = path.with_extension("png.tmp");
-    img.save_with_format(&tmp, image::ImageFormat::Png).map_err(|e| image_err(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|source| CoreError::Io { path: path.to_path_buf(), source })
+    let got = rgb.len();
+    image::RgbImage::from_raw(sk.width as u32, sk.height as u32, rgb).ok_or(CoreError::Length {
+        what: "skeleton overlay".into(),
+        expected: sk.width * sk.height * 3,
+        got,
+    })
 }

@@ -1,0 +1,109 @@
+//! The error type of the `artic3d` crate.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in the builder and the run-folder layout: the workspace
+/// crates' errors, and the facade's own file handling. Messages name the file first.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// An error from `artic3d-core` (optimisation, export, evaluation); boxed, as it is
+    /// large.
+    #[error(transparent)]
+    Core(Box<artic3d_core::CoreError>),
+    /// An error from the renderer; boxed, as it is large.
+    #[error(transparent)]
+    Render(Box<artic3d_render::RenderError>),
+    /// An error in a skeleton or its discovery.
+    #[error(transparent)]
+    Skeleton(#[from] artic3d_skeleton::SkeletonError),
+    /// An error from a pretrained network.
+    #[error(transparent)]
+    Diffusion(#[from] artic3d_diffusion::DiffusionError),
+    /// A file or folder could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// An image file could not be decoded.
+    #[error("{path}: {source}")]
+    Image {
+        /// The file.
+        path: PathBuf,
+        /// The decoder's error.
+        source: image::ImageError,
+    },
+    /// A TOML file (configuration, `run.toml`) is malformed or has unknown keys.
+    #[error("{path}: {source}")]
+    Toml {
+        /// The file.
+        path: PathBuf,
+        /// The parser's error.
+        source: Box<toml::de::Error>,
+    },
+    /// A run file could not be written as TOML.
+    #[error("{path}: {source}")]
+    TomlWrite {
+        /// The file.
+        path: PathBuf,
+        /// The serialiser's error.
+        source: Box<toml::ser::Error>,
+    },
+    /// A JSON file is malformed or could not be written.
+    #[error("{path}: {source}")]
+    Json {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: serde_json::Error,
+    },
+    /// A mask's size differs from its image's.
+    #[error("{path}: mask is {}×{}, the image is {}×{}", mask.0, mask.1, image.0, image.1)]
+    MaskSize {
+        /// The mask file.
+        path: PathBuf,
+        /// The mask's width and height.
+        mask: (u32, u32),
+        /// The image's width and height.
+        image: (u32, u32),
+    },
+    /// A run folder has no instances.
+    #[error("{path}: no instances")]
+    NoInstances {
+        /// The `instances/` folder.
+        path: PathBuf,
+    },
+    /// The builder was given no images.
+    #[error("no images given (`OptimizerBuilder::images` or `inputs`)")]
+    NoImages,
+    /// The builder was given images but no masks.
+    #[error("{images}: masks are required (automatic DINO masks are not implemented yet)")]
+    NoMasks {
+        /// The images folder.
+        images: PathBuf,
+    },
+}
+
+impl From<artic3d_core::CoreError> for Error {
+    fn from(e: artic3d_core::CoreError) -> Self {
+        Self::Core(Box::new(e))
+    }
+}
+
+impl From<artic3d_render::RenderError> for Error {
+    fn from(e: artic3d_render::RenderError) -> Self {
+        Self::Render(Box::new(e))
+    }
+}
+
+/// `Result` with [`Error`].
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// An `Error::Io` naming `path`.
+pub(crate) fn io_err(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> Error {
+    let path = path.into();
+    move |source| Error::Io { path, source }
+}
