@@ -3,7 +3,8 @@
 use std::path::PathBuf;
 
 /// Everything that can go wrong in the builder and the run-folder layout: the workspace
-/// crates' errors, and the facade's own file handling. Messages name the file first.
+/// crates' errors, and the facade's own file handling. Messages name the file first and
+/// include the underlying parser's message (which is therefore not repeated as a `source`).
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum Error {
@@ -29,36 +30,36 @@ pub enum Error {
         source: std::io::Error,
     },
     /// An image file could not be decoded.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Image {
         /// The file.
         path: PathBuf,
         /// The decoder's error.
-        source: image::ImageError,
+        error: image::ImageError,
     },
     /// A TOML file (configuration, `run.toml`) is malformed or has unknown keys.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Toml {
         /// The file.
         path: PathBuf,
         /// The parser's error.
-        source: Box<toml::de::Error>,
+        error: Box<toml::de::Error>,
     },
     /// A run file could not be written as TOML.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     TomlWrite {
         /// The file.
         path: PathBuf,
         /// The serialiser's error.
-        source: Box<toml::ser::Error>,
+        error: Box<toml::ser::Error>,
     },
     /// A JSON file is malformed or could not be written.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Json {
         /// The file.
         path: PathBuf,
         /// The underlying error.
-        source: serde_json::Error,
+        error: serde_json::Error,
     },
     /// A mask's size differs from its image's.
     #[error("{path}: mask is {}×{}, the image is {}×{}", mask.0, mask.1, image.0, image.1)]

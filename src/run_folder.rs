@@ -59,8 +59,7 @@ fn write_png(path: &Path, img: &image::RgbImage) -> Result<()> {
 }
 
 fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
-    let json =
-        serde_json::to_string_pretty(value).map_err(|source| Error::Json { path: path.to_path_buf(), source })?;
+    let json = serde_json::to_string_pretty(value).map_err(|error| Error::Json { path: path.to_path_buf(), error })?;
     write_atomic(path, json.as_bytes())
 }
 
@@ -140,7 +139,7 @@ impl RunFile {
 /// An unreadable file, malformed TOML or unknown keys.
 pub fn read_run_file(path: &Path) -> Result<RunFile> {
     let text = std::fs::read_to_string(path).map_err(io_err(path))?;
-    RunFile::from_toml(&text).map_err(|e| Error::Toml { path: path.to_path_buf(), source: Box::new(e) })
+    RunFile::from_toml(&text).map_err(|e| Error::Toml { path: path.to_path_buf(), error: Box::new(e) })
 }
 
 /// A configuration and seed as `run.toml` text ([`RunFile::new`]).
@@ -150,7 +149,7 @@ pub fn read_run_file(path: &Path) -> Result<RunFile> {
 pub fn config_to_toml(config: &ReconstructConfig, seed: u64) -> Result<String> {
     RunFile::new(config.clone(), seed)
         .to_toml()
-        .map_err(|source| Error::TomlWrite { path: PathBuf::from("run.toml"), source: Box::new(source) })
+        .map_err(|source| Error::TomlWrite { path: PathBuf::from("run.toml"), error: Box::new(source) })
 }
 
 /// Writes the run folder of an optimiser's reconstruction and returns the report.
@@ -165,7 +164,7 @@ pub fn write(out: &Path, opt: &Optimizer, rec: &artic3d_core::Reconstruction, se
     let text = opt
         .run_file()
         .to_toml()
-        .map_err(|source| Error::TomlWrite { path: run_toml.clone(), source: Box::new(source) })?;
+        .map_err(|source| Error::TomlWrite { path: run_toml.clone(), error: Box::new(source) })?;
     write_atomic(&run_toml, text.as_bytes())?;
     write_atomic(&out.join("skeleton.json"), opt.skeleton().to_json_string().as_bytes())?;
     if let Some(d) = opt.discovery() {
@@ -230,7 +229,7 @@ pub fn load_instances(run: &Path) -> Result<Vec<LoadedInstance>> {
     for j in jsons {
         let text = std::fs::read_to_string(&j).map_err(io_err(&j))?;
         let record: InstanceRecord =
-            serde_json::from_str(&text).map_err(|source| Error::Json { path: j.clone(), source })?;
+            serde_json::from_str(&text).map_err(|error| Error::Json { path: j.clone(), error })?;
         let asset = Asset::load(&j.with_extension("glb"))?;
         out.push(LoadedInstance::new(record, asset));
     }
@@ -264,7 +263,7 @@ pub struct EvalOptions<'a> {
 }
 
 fn open_image(path: &Path) -> Result<image::DynamicImage> {
-    image::open(path).map_err(|source| Error::Image { path: path.to_path_buf(), source })
+    image::open(path).map_err(|error| Error::Image { path: path.to_path_buf(), error })
 }
 
 /// `DIR/NAME.{png,jpg,jpeg}`, the first that exists.
