@@ -123,7 +123,7 @@ impl SigmaDecay {
     /// σ at iteration `j` of an `iters`-iteration stage, given σ at `j − 1`.
     pub fn step(&self, sigma: f64, j: usize, iters: usize) -> f64 {
         let first = (iters as f64 * self.after) as usize;
-        if self.every > 0 && j > 0 && j % self.every == 0 && j >= first {
+        if self.every > 0 && j > 0 && j.is_multiple_of(self.every) && j >= first {
             (sigma * self.factor).max(self.floor)
         } else {
             sigma

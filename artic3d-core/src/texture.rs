@@ -95,3 +95,44 @@ impl UvSampler {
 pub fn blank_texture(parts: usize, device: &Device) -> Result<Tensor> {
     Ok(Tensor::zeros((parts * TEXTURE_SIZE * TEXTURE_SIZE, 3), DType::F32, device)?)
 }
+
+/// Sample-mode vertex colours (spec §6): each vertex takes the crop's colour at its
+/// projection, unless its mirror vertex is nearer the camera (larger world Z), whose colour
+/// it then takes. `verts` are world positions, `mirror` σV, `rgb` the `size²` crop,
+/// `distance` the camera (see [`crate::to_screen`]).
+pub fn sample_vertex_colors(
+    verts: &[[f32; 3]],
+    mirror: &[u32],
+    rgb: &[f32],
+    size: usize,
+    distance: Option<f64>,
+) -> Vec<[f32; 3]> {
+    let sample = |p: &[f32; 3]| -> [f32; 3] {
+        let k = distance.map_or(1.0, |d| (d / (d - f64::from(p[2]))) as f32);
+        let u = (1.0 + k * p[0]) * size as f32 / 2.0 - 0.5;
+        let v = (1.0 - k * p[1]) * size as f32 / 2.0 - 0.5;
+        let (x0, y0) = (u.floor(), v.floor());
+        let (fx, fy) = (u - x0, v - y0);
+        let at = |x: f32, y: f32, c: usize| -> f32 {
+            if x < 0.0 || y < 0.0 || x >= size as f32 || y >= size as f32 {
+                0.0
+            } else {
+                rgb[(y as usize * size + x as usize) * 3 + c]
+            }
+        };
+        [0, 1, 2].map(|c| {
+            let top = at(x0, y0, c) * (1.0 - fx) + at(x0 + 1.0, y0, c) * fx;
+            let bot = at(x0, y0 + 1.0, c) * (1.0 - fx) + at(x0 + 1.0, y0 + 1.0, c) * fx;
+            top * (1.0 - fy) + bot * fy
+        })
+    };
+    let own: Vec<[f32; 3]> = verts.iter().map(sample).collect();
+    verts
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            let m = mirror.get(k).map_or(k, |&m| m as usize);
+            if p[2] >= verts[m][2] { own[k] } else { own[m] }
+        })
+        .collect()
+}

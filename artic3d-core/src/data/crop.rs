@@ -25,7 +25,7 @@ impl Crop {
     }
 }
 
-/// [`mask_crop`] of a bare row-major mask (`> 0` = foreground; an empty mask gives the
+/// The crop of [`crate::InputImage::crop`] for a bare row-major mask (`> 0` = foreground; an empty mask gives the
 /// 8-pixel minimum crop at the origin).
 pub fn mask_box_crop(mask: &[f32], width: u32, height: u32, margin: f64) -> Crop {
     let (w, h) = (width as usize, height as usize);

@@ -16,7 +16,7 @@ use crate::stages::subject::{RunContext, Subject};
 use crate::texture::UvSampler;
 
 /// `cell`'s value, computed by `init` on first use.
-fn cached<'c>(cell: &'c OnceCell<Tensor>, init: impl FnOnce() -> Result<Tensor>) -> Result<&'c Tensor> {
+fn cached(cell: &OnceCell<Tensor>, init: impl FnOnce() -> Result<Tensor>) -> Result<&Tensor> {
     if let Some(t) = cell.get() {
         return Ok(t);
     }

@@ -6,7 +6,6 @@ use candle_core::Tensor;
 
 use crate::config::Loss;
 use crate::error::{CoreError, Result};
-use crate::export::sample_vertex_colors;
 use crate::losses::{
     canonical_prior_loss, feature_loss, global_prior_loss, inflation_loss, instance_prior_loss, laplacian_loss,
     normal_consistency_loss, pose_prior_loss, shape_prior_loss, silhouette_loss, texture_init_loss, texture_loss,
@@ -15,6 +14,7 @@ use crate::mlp::{FIRST_INSTANCE_LAYER, MLP_LAYERS};
 use crate::model::vec3_rows;
 use crate::rendering::render_colors;
 use crate::stages::step::Step;
+use crate::texture::sample_vertex_colors;
 
 impl Loss {
     /// The term's name in stage tables and reports (`sil`, `can_prior`, …).

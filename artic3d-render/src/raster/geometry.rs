@@ -206,14 +206,14 @@ pub(crate) fn sample<T: Real>(f: &FaceSetup<T>, px: T, py: T) -> Sample<T> {
 }
 
 /// [`sample`] when the rasterizer already found the fragment's signed squared distance `dist`
-/// and its edge code (`kernel::decode_edge`): one segment instead of the nearest-edge search,
+/// and its edge code ([`decode_edge`]): one segment instead of the nearest-edge search,
 /// and none at all for an inside fragment: its `t` and `q` are then placeholders (the edge's
 /// start), which the layered shader never reads (its occupancy is constant inside).
 #[inline(always)]
 pub(crate) fn sample_on_edge<T: Real>(f: &FaceSetup<T>, px: T, py: T, dist: T, code: u8) -> Sample<T> {
     let b = barycentric(f, px, py);
     let (bc, inv_s) = clip_barycentric(b);
-    let (edge, inside) = crate::raster::kernel::decode_edge(code);
+    let (edge, inside) = decode_edge(code);
     if inside {
         return Sample { b, bc, inv_s, inside, d2: -dist, edge, t: T::ZERO, q: f.v[edge] };
     }
@@ -383,4 +383,11 @@ pub(crate) fn add_bary_grad<T: Real>(f: &FaceSetup<T>, s: &Sample<T>, g_bc: [T; 
         out[j][0] -= s.b[j] * hx;
         out[j][1] -= s.b[j] * hy;
     }
+}
+
+/// The nearest edge `e` (from corner e to corner e + 1) and the inside flag of a fragment,
+/// from its edge code `e + 4·inside`.
+#[inline]
+pub(crate) fn decode_edge(code: u8) -> (usize, bool) {
+    ((code & 3) as usize, code & 4 != 0)
 }

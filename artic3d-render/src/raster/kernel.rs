@@ -5,7 +5,7 @@
 use rayon::prelude::*;
 
 use super::Cached;
-use super::geometry::{FaceSetup, is_inside, setup_face};
+use super::geometry::{FaceSetup, decode_edge, is_inside, setup_face};
 use crate::pool::Recycled;
 use crate::prefetch::prefetch_record;
 use crate::real::{FragmentKey, Real};
@@ -142,13 +142,6 @@ pub(crate) struct HitsOut<'a, T> {
     pub edges: &'a mut [u8],
     /// `[H, W]`: the number of fragments of each pixel (every entry is written).
     pub counts: &'a mut [u8],
-}
-
-/// The nearest edge `e` (from corner e to corner e + 1) and the inside flag of a fragment,
-/// from its edge code `e + 4·inside`.
-#[inline]
-pub(crate) fn decode_edge(code: u8) -> (usize, bool) {
-    ((code & 3) as usize, code & 4 != 0)
 }
 
 /// Rasterizes one mesh into `out` (`[H, W, K]` face ids, all `EMPTY` on entry: only each

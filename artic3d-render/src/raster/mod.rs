@@ -62,7 +62,7 @@ pub(crate) struct Cache<T: Clone + 'static> {
 pub(crate) struct Hits<T: Clone + 'static> {
     /// Signed squared distance to the face's boundary in pixels² (negative inside).
     pub dists: Recycled<T>,
-    /// Nearest edge and inside flag (`kernel::decode_edge`).
+    /// Nearest edge and inside flag (`geometry::decode_edge`).
     pub edges: Recycled<u8>,
 }
 

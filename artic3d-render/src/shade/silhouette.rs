@@ -5,9 +5,8 @@ use candle_core::{CpuStorage, CustomOp1, DType, Layout, Shape, Tensor};
 
 use super::driver::{accumulate, for_each_band, storage_slice, with_values, zeroed};
 use crate::error::{RenderError, Result};
-use crate::raster::geometry::{add_d2_grad, edge_hit, inside_and_d2, segment};
+use crate::raster::geometry::{add_d2_grad, decode_edge, edge_hit, inside_and_d2, segment};
 use crate::raster::input::{check_vertex_shape, float_dtype};
-use crate::raster::kernel::decode_edge;
 use crate::raster::{Cached, Fragments};
 use crate::real::Real;
 
