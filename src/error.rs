@@ -71,6 +71,12 @@ pub enum Error {
         /// The image's width and height.
         image: (u32, u32),
     },
+    /// An evaluated instance has no mask in the masks folder.
+    #[error("{path}: no mask for this instance")]
+    MissingMask {
+        /// Where the mask was looked for.
+        path: PathBuf,
+    },
     /// A run folder has no instances.
     #[error("{path}: no instances")]
     NoInstances {

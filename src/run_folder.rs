@@ -18,12 +18,12 @@
 
 use std::path::{Path, PathBuf};
 
-use artic3d_core::ReconstructConfig;
 use artic3d_core::discovery::discovery_overlay;
 use artic3d_core::eval::{AnnotationSet, ClipRequest, EvalReport, LoadedInstance, evaluate_instances, masked_input};
 use artic3d_core::export::{
     InstanceRecord, NOVEL_VIEW_AZIMUTHS, RunArtefacts, glb_bytes, png_bytes, safetensors_bytes,
 };
+use artic3d_core::{IMAGE_EXTENSIONS, ImageSet, ReconstructConfig, find_named, read_mask};
 use artic3d_diffusion::Clip;
 use artic3d_render::asset::Asset;
 use artic3d_skeleton::discover::{Discovery, DiscoveryConfig};
@@ -260,23 +260,16 @@ pub fn write_eval_report(run: &Path, report: &EvalReport) -> Result<PathBuf> {
 /// What [`evaluate_run`] needs besides the run folder and the annotations.
 #[derive(Default)]
 pub struct EvalOptions<'a> {
-    /// Input masks (`NAME.png`), for IoU at input resolution and the masked CLIP input.
+    /// Input masks (`NAME.png`, or JPEG/WebP), for IoU at input resolution and the masked
+    /// CLIP input.
     pub masks: Option<&'a Path>,
-    /// Input photos (`NAME.png`/`.jpg`), for the CLIP image–image score.
+    /// Input photos (PNG, JPEG or WebP, read with the masks as an [`ImageSet`]), for the
+    /// CLIP image–image score.
     pub images: Option<&'a Path>,
     /// A loaded CLIP ViT-B/32; without it the CLIP score is skipped.
     pub clip: Option<&'a Clip>,
     /// The class name for the prompt "A photo of a CLASS".
     pub class_name: Option<&'a str>,
-}
-
-fn open_image(path: &Path) -> Result<image::DynamicImage> {
-    image::open(path).map_err(|error| Error::Image { path: path.to_path_buf(), error })
-}
-
-/// `DIR/NAME.{png,jpg,jpeg}`, the first that exists.
-fn find_image(dir: &Path, name: &str) -> Option<PathBuf> {
-    ["png", "jpg", "jpeg", "PNG", "JPG", "JPEG"].iter().map(|e| dir.join(format!("{name}.{e}"))).find(|p| p.is_file())
 }
 
 /// Evaluates a run folder ([`artic3d_core::eval::evaluate_instances`] on its instances as
@@ -287,51 +280,42 @@ fn find_image(dir: &Path, name: &str) -> Option<PathBuf> {
 /// Unreadable run files, masks or images, too few annotated instances, CLIP failures.
 pub fn evaluate_run(run: &Path, annotations: &AnnotationSet, options: &EvalOptions<'_>) -> Result<EvalReport> {
     let instances = load_instances(run)?;
-    // Each mask is read once: for IoU (every instance, when a masks folder is given) and for
-    // the masked CLIP input.
-    let mut masks: Vec<Option<image::GrayImage>> = Vec::with_capacity(instances.len());
-    for inst in &instances {
-        let mask = match options.masks {
-            Some(dir) => {
-                let path = dir.join(format!("{}.png", inst.record.name));
-                let m = open_image(&path)?.to_luma8();
-                let [w, h] = inst.record.image_size;
-                if m.dimensions() != (w, h) {
-                    return Err(Error::MaskSize { path, mask: m.dimensions(), image: (w, h) });
-                }
-                Some(m)
-            }
-            None => None,
-        };
-        masks.push(mask);
-    }
-    let values: Option<Vec<Vec<f32>>> = options.masks.map(|_| {
-        masks.iter().flatten().map(|m| m.pixels().map(|p| if p.0[0] >= 128 { 1.0 } else { 0.0 }).collect()).collect()
-    });
-    let mut inputs = Vec::new();
-    if options.clip.is_some() {
-        for (inst, mask) in instances.iter().zip(&masks) {
-            let input = match (options.images.and_then(|d| find_image(d, &inst.record.name)), mask) {
-                (Some(path), Some(mask)) => {
-                    let img = open_image(&path)?.to_rgb8();
-                    if img.dimensions() != mask.dimensions() {
-                        let mask_path = options.masks.map(|d| d.join(format!("{}.png", inst.record.name)));
-                        return Err(Error::MaskSize {
-                            path: mask_path.unwrap_or_default(),
-                            mask: mask.dimensions(),
-                            image: img.dimensions(),
-                        });
+    // The collection is read once, as `reconstruct` reads it: photos and masks feed IoU and
+    // the masked CLIP input; a masks folder alone feeds IoU.
+    let set = match (options.images, options.masks) {
+        (Some(images), Some(masks)) => Some(ImageSet::read(images, masks)?),
+        _ => None,
+    };
+    let image = |name: &str| set.as_ref().and_then(|s| s.get(name));
+    let masks = match options.masks {
+        Some(dir) => Some(
+            instances
+                .iter()
+                .map(|inst| {
+                    let name = &inst.record.name;
+                    let (w, h, mask) = match image(name) {
+                        Some(im) => (im.width, im.height, im.mask.clone()),
+                        None => {
+                            let path = find_named(dir, name, &IMAGE_EXTENSIONS)
+                                .ok_or_else(|| Error::MissingMask { path: dir.join(format!("{name}.png")) })?;
+                            read_mask(&path)?
+                        }
+                    };
+                    let [iw, ih] = inst.record.image_size;
+                    if (w, h) != (iw, ih) {
+                        return Err(Error::MaskSize { path: dir.join(name), mask: (w, h), image: (iw, ih) });
                     }
-                    Some(masked_input(&img, mask, &inst.record.crop)?)
-                }
-                _ => None,
-            };
-            inputs.push(input);
-        }
-    }
+                    Ok(mask)
+                })
+                .collect::<Result<Vec<_>>>()?,
+        ),
+        None => None,
+    };
+    let inputs: Vec<Option<image::RgbImage>> =
+        instances.iter().map(|inst| image(&inst.record.name).map(|im| masked_input(im, &inst.record.crop))).collect();
     let clip = match options.clip {
         Some(model) => Ok(ClipRequest { model, inputs: &inputs, class_name: options.class_name }),
         None => Err("no CLIP ViT-B/32 weights given (`--clip FOLDER`)".to_string()),
     };
-    Ok(evaluate_instances(&instances, annotations, values.as_deref(), clip)?)
+    Ok(evaluate_instances(&instances, annotations, masks.as_deref(), clip)?)
 }

@@ -128,7 +128,7 @@ fn skeleton_command_errors_are_clear() {
     let empty = dir.join("nothing");
     std::fs::create_dir_all(&empty).unwrap();
     let out = skeleton_cmd(&empty, &dir.join("n"), &[]);
-    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("no PNG masks"));
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("no masks found"));
     std::fs::remove_dir_all(&dir).ok();
 }
 

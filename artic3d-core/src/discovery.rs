@@ -4,11 +4,11 @@
 //! [`artic3d_skeleton::discover::discover`], so the discovered joints are in the units the
 //! optimiser uses whatever the input sizes. Also the overlay image of a discovery.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use artic3d_skeleton::discover::{Discovery, DiscoveryConfig, LabelMask, discover, overlay_rgb};
 
-use crate::data::{InputImage, mask_box_crop};
+use crate::data::{IMAGE_EXTENSIONS, InputImage, list_images, mask_box_crop, read_mask, sample_nearest};
 use crate::error::{CoreError, Result};
 
 /// Side of the square masks discovery works on (the reference's label-mask size).
@@ -26,39 +26,25 @@ pub struct MaskFile {
     pub mask: Vec<f32>,
 }
 
-fn image_err(path: &Path, e: impl std::fmt::Display) -> CoreError {
-    CoreError::Image { path: path.to_path_buf(), message: e.to_string() }
-}
-
-fn pngs(dir: &Path) -> Result<Vec<PathBuf>> {
-    let rd = std::fs::read_dir(dir).map_err(crate::error::io_err(dir))?;
-    let mut files: Vec<PathBuf> = rd
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")))
-        .collect();
-    files.sort();
-    if files.is_empty() {
-        return Err(CoreError::Input(format!("{}: no PNG masks", dir.display())));
-    }
-    Ok(files)
-}
-
-/// Reads every `*.png` of a folder as a mask (grey ≥ 128 = foreground), sorted by name.
+/// Reads every mask of a folder (PNG, JPEG or WebP; grey ≥ [`crate::MASK_THRESHOLD`] = foreground),
+/// sorted by name.
 ///
 /// # Errors
-/// An unreadable folder or image, or a folder without PNGs.
+/// An unreadable folder or image, or a folder without masks.
 pub fn read_masks(dir: &Path) -> Result<Vec<MaskFile>> {
-    pngs(dir)?
+    let files = list_images(dir)?;
+    if files.is_empty() {
+        return Err(CoreError::Input(format!(
+            "{}: no masks found (looked for {})",
+            dir.display(),
+            IMAGE_EXTENSIONS.join(", ")
+        )));
+    }
+    files
         .into_iter()
-        .map(|p| {
-            let img = image::open(&p).map_err(|e| image_err(&p, e))?.to_luma8();
-            let name = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-            Ok(MaskFile {
-                name,
-                width: img.width(),
-                height: img.height(),
-                mask: img.pixels().map(|q| if q.0[0] >= 128 { 1.0 } else { 0.0 }).collect(),
-            })
+        .map(|(name, p)| {
+            let (width, height, mask) = read_mask(&p)?;
+            Ok(MaskFile { name, width, height, mask })
         })
         .collect()
 }
@@ -73,7 +59,8 @@ pub fn read_clusters(dir: &Path, masks: &[MaskFile]) -> Result<Vec<Vec<u8>>> {
         .iter()
         .map(|m| {
             let p = dir.join(format!("{}.png", m.name));
-            let img = image::open(&p).map_err(|e| image_err(&p, e))?.to_luma8();
+            let img =
+                image::open(&p).map_err(|e| CoreError::Image { path: p.clone(), message: e.to_string() })?.to_luma8();
             if img.dimensions() != (m.width, m.height) {
                 return Err(CoreError::ImageSize {
                     what: format!("{} (cluster map)", p.display()),
@@ -87,25 +74,16 @@ pub fn read_clusters(dir: &Path, masks: &[MaskFile]) -> Result<Vec<Vec<u8>>> {
 }
 
 /// The `DISCOVERY_SIZE`² label mask of one input: nearest-neighbour samples of its working
-/// crop (0 outside the image).
+/// crop (0 outside the image and the mask; `labels` give the cluster + 1 of each pixel).
 pub fn crop_labels(name: &str, mask: &[f32], labels: Option<&[u8]>, width: u32, height: u32, margin: f64) -> LabelMask {
     let crop = mask_box_crop(mask, width, height, margin);
     let n = DISCOVERY_SIZE;
-    let step = crop.side / n as f64;
-    let mut out = vec![0u8; n * n];
-    for i in 0..n {
-        let sy = (crop.y0 + (i as f64 + 0.5) * step).floor();
-        for j in 0..n {
-            let sx = (crop.x0 + (j as f64 + 0.5) * step).floor();
-            if sx >= 0.0 && sy >= 0.0 && sx < f64::from(width) && sy < f64::from(height) {
-                let k = sy as usize * width as usize + sx as usize;
-                if mask[k] > 0.0 {
-                    out[i * n + j] = labels.map_or(1, |l| l[k].max(1));
-                }
-            }
-        }
-    }
-    LabelMask { name: name.to_string(), width: n, height: n, labels: out }
+    let values: Vec<u8> = match labels {
+        Some(l) => mask.iter().zip(l).map(|(&m, &k)| if m > 0.0 { k.max(1) } else { 0 }).collect(),
+        None => mask.iter().map(|&m| u8::from(m > 0.0)).collect(),
+    };
+    let labels = sample_nearest(&values, width, height, 1, &crop, n, 0);
+    LabelMask { name: name.to_string(), width: n, height: n, labels }
 }
 
 /// Discovers a skeleton from masks (and clusters) already in memory.

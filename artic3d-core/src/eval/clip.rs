@@ -17,11 +17,11 @@ use artic3d_diffusion::{Clip, cosine_similarities};
 use artic3d_render::preview::{orbit_camera, render_hard, shade_textured};
 use candle_core::{Device, Tensor};
 use glam::{Mat3, Vec3};
-use image::{GrayImage, Rgb, RgbImage};
+use image::RgbImage;
 use serde::{Deserialize, Serialize};
 
 use super::instance::LoadedInstance;
-use crate::data::Crop;
+use crate::data::{Crop, InputImage};
 use crate::error::{CoreError, Result};
 
 /// Azimuths rendered per instance.
@@ -85,24 +85,18 @@ pub fn orbit_renders(inst: &LoadedInstance, size: usize) -> Result<Vec<RgbImage>
     Ok(out)
 }
 
-/// The input photo inside its mask (grey ≥ 128), on white, cut to the square working crop
-/// (white outside the photo).
-///
-/// # Errors
-/// A mask whose size differs from the photo's.
-pub fn masked_input(image: &RgbImage, mask: &GrayImage, crop: &Crop) -> Result<RgbImage> {
-    if image.dimensions() != mask.dimensions() {
-        return Err(CoreError::ImageSize { what: "mask".into(), expected: image.dimensions(), got: mask.dimensions() });
-    }
-    let side = crop.side.round().max(1.0) as u32;
-    Ok(RgbImage::from_fn(side, side, |x, y| {
-        let (sx, sy) = ((crop.x0 + f64::from(x)).floor(), (crop.y0 + f64::from(y)).floor());
-        if sx < 0.0 || sy < 0.0 || sx >= f64::from(image.width()) || sy >= f64::from(image.height()) {
-            return Rgb([255; 3]);
+/// The input photo inside its mask, on white, cut to the square working crop at the
+/// crop's own resolution (nearest samples; white outside the photo).
+pub fn masked_input(image: &InputImage, crop: &Crop) -> RgbImage {
+    let side = crop.side.round().max(1.0) as usize;
+    let (rgb, mask) = image.sample_nearest(crop, side, [1.0; 3]);
+    let mut out = rgb;
+    for (px, &m) in out.chunks_exact_mut(3).zip(&mask) {
+        if m <= 0.0 {
+            px.copy_from_slice(&[1.0; 3]);
         }
-        let (sx, sy) = (sx as u32, sy as u32);
-        if mask.get_pixel(sx, sy).0[0] >= 128 { *image.get_pixel(sx, sy) } else { Rgb([255; 3]) }
-    }))
+    }
+    crate::export::rgb_image(&out, side, side)
 }
 
 fn mean(v: &[f32]) -> f64 {

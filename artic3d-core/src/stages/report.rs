@@ -23,7 +23,7 @@ pub struct Progress<'a> {
 pub struct Hooks<'a> {
     /// Called after every iteration.
     pub progress: Option<&'a (dyn Fn(&Progress<'_>) + Sync)>,
-    /// Checked before every iteration; when set, the run stops with [`CoreError::Cancelled`].
+    /// Checked before every iteration; when set, the run stops with [`crate::CoreError::Cancelled`].
     pub cancel: Option<&'a AtomicBool>,
 }
 
