@@ -61,22 +61,6 @@ pub enum Error {
         /// The underlying error.
         error: serde_json::Error,
     },
-    /// A mask's size differs from its image's.
-    #[error("{path}: mask is {}×{}, the image is {}×{}", mask.0, mask.1, image.0, image.1)]
-    MaskSize {
-        /// The mask file.
-        path: PathBuf,
-        /// The mask's width and height.
-        mask: (u32, u32),
-        /// The image's width and height.
-        image: (u32, u32),
-    },
-    /// An evaluated instance has no mask in the masks folder.
-    #[error("{path}: no mask for this instance")]
-    MissingMask {
-        /// Where the mask was looked for.
-        path: PathBuf,
-    },
     /// A run folder has no instances.
     #[error("{path}: no instances")]
     NoInstances {

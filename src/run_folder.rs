@@ -23,7 +23,7 @@ use artic3d_core::eval::{AnnotationSet, ClipRequest, EvalReport, LoadedInstance,
 use artic3d_core::export::{
     InstanceRecord, NOVEL_VIEW_AZIMUTHS, RunArtefacts, glb_bytes, png_bytes, safetensors_bytes,
 };
-use artic3d_core::{IMAGE_EXTENSIONS, ImageSet, ReconstructConfig, find_named, read_mask};
+use artic3d_core::{CoreError, IMAGE_EXTENSIONS, ImageSet, ReconstructConfig, find_named, read_mask};
 use artic3d_diffusion::Clip;
 use artic3d_render::asset::Asset;
 use artic3d_skeleton::discover::{Discovery, DiscoveryConfig};
@@ -297,13 +297,13 @@ pub fn evaluate_run(run: &Path, annotations: &AnnotationSet, options: &EvalOptio
                         Some(im) => (im.width, im.height, im.mask.clone()),
                         None => {
                             let path = find_named(dir, name, &IMAGE_EXTENSIONS)
-                                .ok_or_else(|| Error::MissingMask { path: dir.join(format!("{name}.png")) })?;
+                                .ok_or_else(|| CoreError::MissingMask { path: dir.join(name), name: name.clone() })?;
                             read_mask(&path)?
                         }
                     };
                     let [iw, ih] = inst.record.image_size;
                     if (w, h) != (iw, ih) {
-                        return Err(Error::MaskSize { path: dir.join(name), mask: (w, h), image: (iw, ih) });
+                        return Err(CoreError::MaskSize { path: dir.join(name), mask: (w, h), image: (iw, ih) }.into());
                     }
                     Ok(mask)
                 })

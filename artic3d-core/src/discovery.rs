@@ -8,7 +8,7 @@ use std::path::Path;
 
 use artic3d_skeleton::discover::{Discovery, DiscoveryConfig, LabelMask, discover, overlay_rgb};
 
-use crate::data::{IMAGE_EXTENSIONS, InputImage, list_images, mask_box_crop, read_mask, sample_nearest};
+use crate::data::{InputImage, list_images, mask_box_crop, read_mask, sample_nearest};
 use crate::error::{CoreError, Result};
 
 /// Side of the square masks discovery works on (the reference's label-mask size).
@@ -34,11 +34,7 @@ pub struct MaskFile {
 pub fn read_masks(dir: &Path) -> Result<Vec<MaskFile>> {
     let files = list_images(dir)?;
     if files.is_empty() {
-        return Err(CoreError::Input(format!(
-            "{}: no masks found (looked for {})",
-            dir.display(),
-            IMAGE_EXTENSIONS.join(", ")
-        )));
+        return Err(CoreError::NoImages { dir: dir.to_path_buf(), what: "masks" });
     }
     files
         .into_iter()

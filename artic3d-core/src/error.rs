@@ -102,7 +102,70 @@ pub enum CoreError {
         /// What is wrong.
         message: String,
     },
-    /// The input collection is unusable (too few images, mismatched masks, empty masks…).
+    /// A folder holds no photos (or masks) in a format that is read.
+    #[error("{dir}: no {what} found (looked for png, jpg, jpeg, webp)")]
+    NoImages {
+        /// The folder.
+        dir: PathBuf,
+        /// `images` or `masks`.
+        what: &'static str,
+    },
+    /// An empty collection was given.
+    #[error("no images given")]
+    NoInputs,
+    /// A photo is smaller than the method accepts.
+    #[error("{path}: {width}×{height} is smaller than {min} px", min = crate::data::MIN_IMAGE_SIDE)]
+    TooSmall {
+        /// The photo (or the in-memory image's name).
+        path: PathBuf,
+        /// Its width.
+        width: u32,
+        /// Its height.
+        height: u32,
+    },
+    /// A photo has no mask of the same name.
+    #[error("{path}: no mask for image {name}")]
+    MissingMask {
+        /// Where the mask was looked for (without extension).
+        path: PathBuf,
+        /// The image name.
+        name: String,
+    },
+    /// A mask's size differs from its photo's.
+    #[error("{path}: mask is {}×{} but the image is {}×{}", mask.0, mask.1, image.0, image.1)]
+    MaskSize {
+        /// The mask file (or the in-memory image's name).
+        path: PathBuf,
+        /// The mask's width and height (or pixel count and 1 for an in-memory image).
+        mask: (u32, u32),
+        /// The photo's width and height.
+        image: (u32, u32),
+    },
+    /// A mask has no foreground pixel.
+    #[error("{path}: the mask is empty")]
+    EmptyMask {
+        /// The mask file (or the in-memory image's name).
+        path: PathBuf,
+    },
+    /// Two images of a collection share a name.
+    #[error("{path}: two photos named {name:?}")]
+    DuplicateName {
+        /// One of the two files (or the in-memory name).
+        path: PathBuf,
+        /// The shared name.
+        name: String,
+    },
+    /// Per-image side data names an image the collection lacks, or lacks one it has.
+    #[error("{what}: {}", if *unknown { format!("image {image:?} is not in the collection") } else { format!("no value for image {image:?}") })]
+    SideData {
+        /// Where the data came from (a file or field).
+        what: String,
+        /// The image name.
+        image: String,
+        /// `true`: the data names an unknown image; `false`: the image has no value.
+        unknown: bool,
+    },
+    /// The input is unusable in a way the other variants do not name.
     #[error("input: {0}")]
     Input(String),
     /// A configuration value is out of range.

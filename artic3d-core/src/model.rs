@@ -87,7 +87,7 @@ impl ArticulatedModel {
     ) -> Result<Self> {
         skeleton.validate()?;
         if n == 0 {
-            return Err(CoreError::Input("no images".into()));
+            return Err(CoreError::NoInputs);
         }
         let nb = skeleton.num_bones();
         let nj = skeleton.num_joints();

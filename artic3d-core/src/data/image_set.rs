@@ -65,21 +65,19 @@ impl InputImage {
 
     /// Checks sizes and values.
     fn validate(&self) -> Result<()> {
-        let (w, h) = (self.width, self.height);
-        if w < MIN_IMAGE_SIDE || h < MIN_IMAGE_SIDE {
-            return Err(CoreError::Input(format!("{}: {w}×{h} is smaller than {MIN_IMAGE_SIDE} px", self.name)));
+        let (width, height) = (self.width, self.height);
+        let path = PathBuf::from(&self.name);
+        if width < MIN_IMAGE_SIDE || height < MIN_IMAGE_SIDE {
+            return Err(CoreError::TooSmall { path, width, height });
         }
-        let px = w as usize * h as usize;
-        if self.rgb.len() != px * 3 || self.mask.len() != px {
-            return Err(CoreError::Input(format!(
-                "{}: {} RGB and {} mask values for {w}×{h} pixels",
-                self.name,
-                self.rgb.len(),
-                self.mask.len()
-            )));
+        let px = width as usize * height as usize;
+        for (what, len, expected) in [("RGB", self.rgb.len(), px * 3), ("mask", self.mask.len(), px)] {
+            if len != expected {
+                return Err(CoreError::Length { what: format!("{} ({what} values)", self.name), expected, got: len });
+            }
         }
         if self.mask.iter().all(|&m| m <= 0.0) {
-            return Err(CoreError::Input(format!("{}: the mask is empty", self.name)));
+            return Err(CoreError::EmptyMask { path });
         }
         Ok(())
     }
@@ -145,13 +143,8 @@ pub fn list_images(dir: &Path) -> Result<BTreeMap<String, PathBuf>> {
         if !ext.is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.as_str())) {
             continue;
         }
-        if let Some(other) = out.insert(stem(&p), p.clone()) {
-            return Err(CoreError::Input(format!(
-                "{}: two photos named {:?} ({} too)",
-                p.display(),
-                stem(&p),
-                other.display()
-            )));
+        if out.insert(stem(&p), p.clone()).is_some() {
+            return Err(CoreError::DuplicateName { name: stem(&p), path: p });
         }
     }
     Ok(out)
@@ -173,12 +166,12 @@ impl ImageSet {
     /// No images, two with one name, a tiny image, sizes that disagree, or an empty mask.
     pub fn new(mut images: Vec<InputImage>) -> Result<Self> {
         if images.is_empty() {
-            return Err(CoreError::Input("no images".into()));
+            return Err(CoreError::NoInputs);
         }
         images.sort_by(|a, b| a.name.cmp(&b.name));
         for w in images.windows(2) {
             if w[0].name == w[1].name {
-                return Err(CoreError::Input(format!("{}: two images with this name", w[0].name)));
+                return Err(CoreError::DuplicateName { path: PathBuf::from(&w[0].name), name: w[0].name.clone() });
             }
         }
         images.iter().try_for_each(InputImage::validate)?;
@@ -194,31 +187,23 @@ impl ImageSet {
     pub fn read(images: &Path, masks: &Path) -> Result<Self> {
         let files = list_images(images)?;
         if files.is_empty() {
-            return Err(CoreError::Input(format!(
-                "{}: no images found (looked for {})",
-                images.display(),
-                IMAGE_EXTENSIONS.join(", ")
-            )));
+            return Err(CoreError::NoImages { dir: images.to_path_buf(), what: "images" });
         }
         let mut out = Vec::with_capacity(files.len());
         for (name, f) in files {
             let img = decode(&f)?.to_rgb8();
             let (w, h) = img.dimensions();
             if w < MIN_IMAGE_SIDE || h < MIN_IMAGE_SIDE {
-                return Err(CoreError::Input(format!("{}: {w}×{h} is smaller than {MIN_IMAGE_SIDE} px", f.display())));
+                return Err(CoreError::TooSmall { path: f, width: w, height: h });
             }
-            let mpath = find_named(masks, &name, &IMAGE_EXTENSIONS).ok_or_else(|| {
-                CoreError::Input(format!("{}: no mask for image {name}", masks.join(&name).display()))
-            })?;
+            let mpath = find_named(masks, &name, &IMAGE_EXTENSIONS)
+                .ok_or_else(|| CoreError::MissingMask { path: masks.join(&name), name: name.clone() })?;
             let (mw, mh, mask) = read_mask(&mpath)?;
             if (mw, mh) != (w, h) {
-                return Err(CoreError::Input(format!(
-                    "{}: mask is {mw}×{mh} but the image is {w}×{h}",
-                    mpath.display()
-                )));
+                return Err(CoreError::MaskSize { path: mpath, mask: (mw, mh), image: (w, h) });
             }
             if mask.iter().all(|&m| m == 0.0) {
-                return Err(CoreError::Input(format!("{}: the mask is empty", mpath.display())));
+                return Err(CoreError::EmptyMask { path: mpath });
             }
             let rgb = img.pixels().flat_map(|p| p.0.map(|c| f32::from(c) / 255.0)).collect();
             out.push(InputImage { name, rgb, mask, width: w, height: h });
@@ -254,15 +239,19 @@ impl ImageSet {
     pub fn match_names<T: Clone>(&self, what: &str, pairs: &[(String, T)]) -> Result<Vec<T>> {
         let mut slots: Vec<Option<T>> = vec![None; self.len()];
         for (name, v) in pairs {
-            let i = self
-                .index_of(name)
-                .ok_or_else(|| CoreError::Input(format!("{what}: image {name:?} is not in the collection")))?;
+            let i = self.index_of(name).ok_or_else(|| CoreError::SideData {
+                what: what.to_string(),
+                image: name.clone(),
+                unknown: true,
+            })?;
             slots[i] = Some(v.clone());
         }
         slots
             .into_iter()
             .zip(&self.images)
-            .map(|(v, img)| v.ok_or_else(|| CoreError::Input(format!("{what}: no value for image {:?}", img.name))))
+            .map(|(v, img)| {
+                v.ok_or_else(|| CoreError::SideData { what: what.to_string(), image: img.name.clone(), unknown: false })
+            })
             .collect()
     }
 }

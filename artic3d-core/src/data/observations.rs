@@ -37,7 +37,7 @@ impl Observations {
     /// Tensor errors, or an empty collection.
     pub fn new(inputs: &ImageSet, size: usize, margin: f64, hw: usize, device: &Device) -> Result<Self> {
         if inputs.is_empty() {
-            return Err(CoreError::Input("no images".into()));
+            return Err(CoreError::NoInputs);
         }
         let n = inputs.len();
         let mut crops = Vec::with_capacity(n);
