@@ -12,6 +12,7 @@ mod error;
 mod euler;
 pub mod eval;
 pub mod export;
+mod job;
 pub mod losses;
 mod metrics;
 mod mirror;

@@ -8,6 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::config::ReconstructConfig;
 use crate::data::{ImageSet, Observations};
 use crate::error::{CoreError, Result};
+use crate::job::Job;
 use crate::model::ArticulatedModel;
 use crate::stages::search::search_initial_pose;
 use crate::stages::{Hooks, InstanceDetail, RunContext, StageReport, Subject, refine_instance, run_stage};
@@ -77,7 +78,7 @@ pub fn reconstruct(
     let (azimuth, found) = if let Some(given) = skeleton_azimuths(inputs, skeleton)? {
         (given, None)
     } else if cfg.azimuth_search.candidates > 0 {
-        let found = search_initial_pose(inputs, skeleton, cfg, seed, device, hooks)?;
+        let found = search_initial_pose(&Job { inputs, skeleton, cfg, seed, device, hooks })?;
         stages.extend(found.reports.iter().cloned());
         (found.azimuth.clone(), Some(found))
     } else {

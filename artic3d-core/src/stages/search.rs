@@ -13,18 +13,18 @@
 //!    IoU over the collection is kept, and under it each image's best hypothesis. Under
 //!    perspective, twins have different silhouettes, which is what resolves them.
 
-use artic3d_skeleton::Skeleton;
-use candle_core::{Device, Tensor};
+use candle_core::Tensor;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::{Loss, ReconstructConfig, Variable};
-use crate::data::{ImageSet, Observations};
+use crate::config::{Loss, Variable};
+use crate::data::Observations;
 use crate::error::{CoreError, Result};
+use crate::job::Job;
 use crate::metrics::mask_iou;
 use crate::model::{ArticulatedModel, InstanceParams};
 use crate::rendering::render_masks;
-use crate::stages::report::{Hooks, StageReport};
+use crate::stages::report::StageReport;
 use crate::stages::runner::run_stage;
 use crate::stages::subject::{RunContext, Subject};
 
@@ -84,14 +84,8 @@ fn best_per_image(masks: &[Vec<f32>], obs: &Observations, n: usize, per: usize) 
         .collect()
 }
 
-pub(crate) fn search_initial_pose(
-    inputs: &ImageSet,
-    skeleton: &Skeleton,
-    cfg: &ReconstructConfig,
-    seed: u64,
-    device: &Device,
-    hooks: Hooks<'_>,
-) -> Result<SearchResult> {
+pub(crate) fn search_initial_pose(job: &Job<'_>) -> Result<SearchResult> {
+    let Job { inputs, skeleton, cfg, seed, device, hooks } = *job;
     let s = &cfg.azimuth_search;
     let n = inputs.len();
     let tilts = if s.tilts.is_empty() { vec![0.0] } else { s.tilts.clone() };
