@@ -85,3 +85,35 @@ fn cancellation_and_progress() {
         .unwrap_err();
     assert!(matches!(err, CoreError::Cancelled));
 }
+
+#[test]
+fn skeleton_azimuths_are_matched_by_name() {
+    let (sk, inputs) = setup();
+    let dev = Device::Cpu;
+    let mut cfg = ReconstructConfig::fast();
+    cfg.size = 48;
+    cfg.feature_grid = 16;
+    cfg.instance_stages.clear();
+    cfg.joint_stages.truncate(1);
+    cfg.joint_stages[0].iters = 1;
+    cfg.reg_level = 1;
+    let named = |names: &[&str], az: &[f64]| {
+        let mut s = sk.clone();
+        s.azimuth = az.to_vec();
+        s.image_names = Some(names.iter().map(|n| n.to_string()).collect());
+        s
+    };
+    // Given in another order, the azimuths follow the names.
+    let rec =
+        artic3d_core::reconstruct(&inputs, &named(&["b", "a"], &[0.5, 0.25]), &cfg, 0, &dev, Hooks::default()).unwrap();
+    assert_eq!(rec.initial_azimuth, [0.25, 0.5]);
+    let err = artic3d_core::reconstruct(&inputs, &named(&["a", "c"], &[0.5, 0.25]), &cfg, 0, &dev, Hooks::default())
+        .unwrap_err();
+    assert!(matches!(err, CoreError::SideData { unknown: true, .. }), "{err}");
+    assert!(err.to_string().contains("image \"c\" is not in the collection"), "{err}");
+    // Unnamed values: one per image (the reference's format) or an error.
+    let mut unnamed = sk.clone();
+    unnamed.azimuth = vec![0.5];
+    let err = artic3d_core::reconstruct(&inputs, &unnamed, &cfg, 0, &dev, Hooks::default()).unwrap_err();
+    assert!(err.to_string().contains("1 unnamed values for 2 images"), "{err}");
+}
