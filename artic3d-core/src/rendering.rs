@@ -55,8 +55,7 @@ pub fn render_masks_with(
     size: usize,
 ) -> Result<Vec<Vec<f32>>> {
     let (_, frags, _) = hard_fragments(model, mlp, ids, level, deform, size)?;
-    let cov = coverage_mask(&frags, &Device::Cpu)?;
-    Ok(cov.flatten_from(1)?.to_vec2::<f32>()?)
+    coverage(&frags)
 }
 
 /// Hard-rendered part labels (`None` = background) of instances `ids` at `size` pixels.
@@ -71,13 +70,42 @@ pub fn render_part_labels(
     size: usize,
 ) -> Result<Vec<Vec<Option<u32>>>> {
     let (_, frags, per_part) = hard_fragments(model, &model.mlp, ids, level, deform, size)?;
+    Ok(part_labels(&frags, per_part, size))
+}
+
+/// Per image and pixel, the part of the nearest face (`None` = background).
+pub(crate) type PartLabels = Vec<Vec<Option<u32>>>;
+
+/// [`render_masks`] and [`render_part_labels`] from one hard render.
+///
+/// # Errors
+/// Tensor and render errors.
+pub(crate) fn render_masks_and_labels(
+    model: &ArticulatedModel,
+    ids: &[usize],
+    level: u32,
+    deform: bool,
+    size: usize,
+) -> Result<(Vec<Vec<f32>>, PartLabels)> {
+    let (_, frags, per_part) = hard_fragments(model, &model.mlp, ids, level, deform, size)?;
+    Ok((coverage(&frags)?, part_labels(&frags, per_part, size)))
+}
+
+/// `[N][S·S]` coverage of rasterized fragments.
+fn coverage(frags: &Fragments) -> Result<Vec<Vec<f32>>> {
+    let cov = coverage_mask(frags, &Device::Cpu)?;
+    Ok(cov.flatten_from(1)?.to_vec2::<f32>()?)
+}
+
+/// The part labels of rasterized fragments.
+fn part_labels(frags: &Fragments, per_part: usize, size: usize) -> PartLabels {
     let k = frags.settings().faces_per_pixel;
     let per_image = size * size * k;
-    Ok(frags
+    frags
         .ids()
         .chunks(per_image)
         .map(|img| img.chunks(k).map(|c| if c[0] == u32::MAX { None } else { Some(c[0] / per_part as u32) }).collect())
-        .collect())
+        .collect()
 }
 
 /// The hard-rendered RGB `[1, S, S, 3]` of coloured vertices with the geometry held fixed

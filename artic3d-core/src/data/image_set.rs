@@ -51,36 +51,43 @@ impl InputImage {
             .collect()
     }
 
-    /// Nearest-neighbour RGB and mask of `crop` at `size²` (RGB `outside` and mask 0 off the
-    /// photo), for label maps and image crops that must not blend.
-    pub fn sample_nearest(&self, crop: &Crop, size: usize, outside: [f32; 3]) -> (Vec<f32>, Vec<f32>) {
-        let mut rgb = sample_nearest(&self.rgb, self.width, self.height, 3, crop, size, f32::NAN);
-        for px in rgb.chunks_exact_mut(3) {
-            if px[0].is_nan() {
-                px.copy_from_slice(&outside);
-            }
-        }
-        (rgb, sample_nearest(&self.mask, self.width, self.height, 1, crop, size, 0.0))
+    /// Nearest-neighbour RGB and mask of `crop` at `size²` (RGB `outside` in every channel
+    /// and mask 0 off the photo), for label maps and image crops that must not blend.
+    pub fn sample_nearest(&self, crop: &Crop, size: usize, outside: f32) -> (Vec<f32>, Vec<f32>) {
+        (
+            sample_nearest(&self.rgb, self.width, self.height, 3, crop, size, outside),
+            sample_nearest(&self.mask, self.width, self.height, 1, crop, size, 0.0),
+        )
     }
 
     /// Checks sizes and values.
     fn validate(&self) -> Result<()> {
-        let (width, height) = (self.width, self.height);
         let path = PathBuf::from(&self.name);
-        if width < MIN_IMAGE_SIDE || height < MIN_IMAGE_SIDE {
-            return Err(CoreError::TooSmall { path, width, height });
-        }
-        let px = width as usize * height as usize;
+        check_side(&path, self.width, self.height)?;
+        let px = self.width as usize * self.height as usize;
         for (what, len, expected) in [("RGB", self.rgb.len(), px * 3), ("mask", self.mask.len(), px)] {
             if len != expected {
                 return Err(CoreError::Length { what: format!("{} ({what} values)", self.name), expected, got: len });
             }
         }
-        if self.mask.iter().all(|&m| m <= 0.0) {
-            return Err(CoreError::EmptyMask { path });
-        }
-        Ok(())
+        check_not_empty(&path, &self.mask)
     }
+}
+
+/// A photo must be at least [`MIN_IMAGE_SIDE`] a side.
+fn check_side(path: &Path, width: u32, height: u32) -> Result<()> {
+    if width < MIN_IMAGE_SIDE || height < MIN_IMAGE_SIDE {
+        return Err(CoreError::TooSmall { path: path.to_path_buf(), width, height });
+    }
+    Ok(())
+}
+
+/// A mask must have a foreground pixel.
+fn check_not_empty(path: &Path, mask: &[f32]) -> Result<()> {
+    if mask.iter().all(|&m| m <= 0.0) {
+        return Err(CoreError::EmptyMask { path: path.to_path_buf() });
+    }
+    Ok(())
 }
 
 /// The collection: images with unique names, in name order.
@@ -193,18 +200,14 @@ impl ImageSet {
         for (name, f) in files {
             let img = decode(&f)?.to_rgb8();
             let (w, h) = img.dimensions();
-            if w < MIN_IMAGE_SIDE || h < MIN_IMAGE_SIDE {
-                return Err(CoreError::TooSmall { path: f, width: w, height: h });
-            }
+            check_side(&f, w, h)?;
             let mpath = find_named(masks, &name, &IMAGE_EXTENSIONS)
                 .ok_or_else(|| CoreError::MissingMask { path: masks.join(&name), name: name.clone() })?;
             let (mw, mh, mask) = read_mask(&mpath)?;
             if (mw, mh) != (w, h) {
                 return Err(CoreError::MaskSize { path: mpath, mask: (mw, mh), image: (w, h) });
             }
-            if mask.iter().all(|&m| m == 0.0) {
-                return Err(CoreError::EmptyMask { path: mpath });
-            }
+            check_not_empty(&mpath, &mask)?;
             let rgb = img.pixels().flat_map(|p| p.0.map(|c| f32::from(c) / 255.0)).collect();
             out.push(InputImage { name, rgb, mask, width: w, height: h });
         }

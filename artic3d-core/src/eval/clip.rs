@@ -89,7 +89,7 @@ pub fn orbit_renders(inst: &LoadedInstance, size: usize) -> Result<Vec<RgbImage>
 /// crop's own resolution (nearest samples; white outside the photo).
 pub fn masked_input(image: &InputImage, crop: &Crop) -> RgbImage {
     let side = crop.side.round().max(1.0) as usize;
-    let (rgb, mask) = image.sample_nearest(crop, side, [1.0; 3]);
+    let (rgb, mask) = image.sample_nearest(crop, side, 1.0);
     let mut out = rgb;
     for (px, &m) in out.chunks_exact_mut(3).zip(&mask) {
         if m <= 0.0 {

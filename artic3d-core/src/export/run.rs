@@ -14,7 +14,7 @@ use super::rig::{ExportMesh, PART_COLORS, instance_camera, instance_mesh, rest_m
 use crate::error::{CoreError, Result};
 use crate::metrics::mask_iou;
 use crate::reconstruct::Reconstruction;
-use crate::rendering::{render_masks, render_masks_with, render_part_labels};
+use crate::rendering::{render_masks_and_labels, render_masks_with};
 use crate::sphere::SphereMesh;
 use crate::texture::UvSampler;
 use crate::texture::sample_vertex_colors;
@@ -102,7 +102,7 @@ impl RunArtefacts {
         let n = model.num_instances();
         let ids: Vec<usize> = (0..n).collect();
         let size = rec.obs.size;
-        let masks = render_masks(model, &ids, level, true, size)?;
+        let (masks, labels) = render_masks_and_labels(model, &ids, level, true, size)?;
         let ious: Vec<f64> = masks.iter().zip(&rec.obs.mask_values).map(|(p, g)| mask_iou(p, g)).collect();
         let instance_ious: Vec<f64> = rec
             .details
@@ -113,7 +113,6 @@ impl RunArtefacts {
                 Ok(mask_iou(&m[0], &rec.obs.mask_values[i]))
             })
             .collect::<Result<_>>()?;
-        let labels = render_part_labels(model, &ids, level, true, size)?;
         let shared = rest_mesh(model, level)?;
         let sphere = SphereMesh::icosphere(level);
         let mirror_t = model.mirror_indices(&sphere)?;
@@ -184,16 +183,16 @@ impl RunArtefacts {
 /// A `size`² working crop (`rgb`, `[S, S, 3]`) with each pixel's part (`labels`) blended in
 /// half and half with [`PART_COLORS`].
 pub fn part_overlay(rgb: &[f32], labels: &[Option<u32>], size: usize) -> RgbImage {
-    let mut img = RgbImage::new(size as u32, size as u32);
-    for (p, px) in img.pixels_mut().enumerate() {
-        let mut c = [rgb[p * 3], rgb[p * 3 + 1], rgb[p * 3 + 2]];
-        if let Some(part) = labels[p] {
-            let pc = PART_COLORS[part as usize % PART_COLORS.len()];
-            c = [0.5 * c[0] + 0.5 * pc[0], 0.5 * c[1] + 0.5 * pc[1], 0.5 * c[2] + 0.5 * pc[2]];
+    let mut out = rgb[..size * size * 3].to_vec();
+    for (px, label) in out.chunks_exact_mut(3).zip(labels) {
+        if let Some(part) = label {
+            let pc = PART_COLORS[*part as usize % PART_COLORS.len()];
+            for (c, k) in px.iter_mut().zip(pc) {
+                *c = 0.5 * *c + 0.5 * k;
+            }
         }
-        *px = image::Rgb(c.map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8));
     }
-    img
+    super::rgb_image(&out, size, size)
 }
 
 /// The mesh from each of [`NOVEL_VIEW_AZIMUTHS`] at [`NOVEL_VIEW_ELEVATION_DEG`]

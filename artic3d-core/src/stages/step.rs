@@ -16,7 +16,7 @@ use crate::stages::subject::{RunContext, Subject};
 use crate::texture::UvSampler;
 
 /// `cell`'s value, computed by `init` on first use.
-fn cached(cell: &OnceCell<Tensor>, init: impl FnOnce() -> Result<Tensor>) -> Result<&Tensor> {
+fn cached<T>(cell: &OnceCell<T>, init: impl FnOnce() -> Result<T>) -> Result<&T> {
     if let Some(t) = cell.get() {
         return Ok(t);
     }
@@ -72,22 +72,16 @@ impl StageData {
         })
     }
 
-    fn topology<'c>(cell: &'c OnceCell<MeshTopology>, sphere: &SphereMesh, dev: &Device) -> Result<&'c MeshTopology> {
-        if let Some(t) = cell.get() {
-            return Ok(t);
-        }
-        let t = MeshTopology::new(&sphere.faces, sphere.num_verts(), dev)?;
-        Ok(cell.get_or_init(|| t))
-    }
-
     /// Topology of the regulariser mesh.
     pub(crate) fn reg_topology(&self) -> Result<&MeshTopology> {
-        Self::topology(&self.reg_topology, &self.reg_sphere, &self.device)
+        cached(&self.reg_topology, || {
+            MeshTopology::new(&self.reg_sphere.faces, self.reg_sphere.num_verts(), &self.device)
+        })
     }
 
     /// Topology of one part's mesh.
     pub(crate) fn part_topology(&self) -> Result<&MeshTopology> {
-        Self::topology(&self.part_topology, &self.sphere, &self.device)
+        cached(&self.part_topology, || MeshTopology::new(&self.sphere.faces, self.sphere.num_verts(), &self.device))
     }
 
     /// `[nj]` the skeleton's joint mirror map.
