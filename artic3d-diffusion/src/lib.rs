@@ -18,6 +18,7 @@
 #![deny(missing_docs)]
 
 pub mod clip;
+pub mod cluster;
 mod error;
 mod weights;
 
@@ -27,5 +28,9 @@ pub use clip::preprocess::{CLIP_MEAN, CLIP_STD, clip_pixel_values};
 pub use clip::text::{ClipTextModel, ClipTextOutput};
 pub use clip::tokenizer::{ClipPadding, ClipTokenizer, END_OF_TEXT, START_OF_TEXT};
 pub use clip::vision::{ClipVisionModel, ClipVisionOutput};
+pub use cluster::coseg::{CellFeatures, CellForeground, CosegConfig, cosegment};
+pub use cluster::kmeans::{KMeans, KMeansConfig};
+pub use cluster::pca::Pca;
+pub use cluster::refine::{RefineConfig, refine_foreground};
 pub use error::{DiffusionError, Result};
 pub use weights::Weights;

@@ -1,0 +1,223 @@
+//! Edge-aware refinement of a coarse foreground (the stand-in for the reference's dense CRF,
+//! spec §2.6 step 7): the cell score is upsampled bilinearly to the image and smoothed by a
+//! guided filter (He et al. 2010) whose guide is the image's luminance, so the boundary
+//! snaps to image edges; then thresholded at ½ and reduced to its largest 4-connected blob
+//! with holes filled.
+
+use serde::{Deserialize, Serialize};
+
+/// Refinement settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RefineConfig {
+    /// Filter radius in units of a feature cell (≥ 1 pixel).
+    pub radius_cells: f32,
+    /// Regularisation ε of the guided filter (luminance in [0, 1]).
+    pub eps: f32,
+    /// Keep only the largest blob and fill its holes.
+    pub largest_blob: bool,
+}
+
+impl Default for RefineConfig {
+    fn default() -> Self {
+        Self { radius_cells: 1.0, eps: 1e-3, largest_blob: true }
+    }
+}
+
+/// Bilinear upsampling of an `h × w` cell map to `height × width` pixels (cell `(i, j)`
+/// centred on pixel `((j + ½)·W/w, (i + ½)·H/h)`, edges clamped).
+pub fn upsample_cells(cells: &[f32], h: usize, w: usize, width: usize, height: usize) -> Vec<f32> {
+    let mut out = vec![0f32; width * height];
+    let at = |i: i64, j: i64| cells[(i.clamp(0, h as i64 - 1) as usize) * w + j.clamp(0, w as i64 - 1) as usize];
+    for y in 0..height {
+        let sy = (y as f32 + 0.5) * h as f32 / height as f32 - 0.5;
+        let (iy, fy) = (sy.floor() as i64, sy - sy.floor());
+        for x in 0..width {
+            let sx = (x as f32 + 0.5) * w as f32 / width as f32 - 0.5;
+            let (ix, fx) = (sx.floor() as i64, sx - sx.floor());
+            let top = at(iy, ix) * (1.0 - fx) + at(iy, ix + 1) * fx;
+            let bot = at(iy + 1, ix) * (1.0 - fx) + at(iy + 1, ix + 1) * fx;
+            out[y * width + x] = top * (1.0 - fy) + bot * fy;
+        }
+    }
+    out
+}
+
+/// Mean over the `(2r + 1)²` box around every pixel (clipped at the borders), by integral image.
+fn box_mean(v: &[f32], width: usize, height: usize, r: usize) -> Vec<f32> {
+    let mut sat = vec![0f64; (width + 1) * (height + 1)];
+    for y in 0..height {
+        let mut row = 0f64;
+        for x in 0..width {
+            row += f64::from(v[y * width + x]);
+            sat[(y + 1) * (width + 1) + x + 1] = sat[y * (width + 1) + x + 1] + row;
+        }
+    }
+    let mut out = vec![0f32; width * height];
+    for y in 0..height {
+        let (y0, y1) = (y.saturating_sub(r), (y + r + 1).min(height));
+        for x in 0..width {
+            let (x0, x1) = (x.saturating_sub(r), (x + r + 1).min(width));
+            let s = sat[y1 * (width + 1) + x1] - sat[y0 * (width + 1) + x1] - sat[y1 * (width + 1) + x0]
+                + sat[y0 * (width + 1) + x0];
+            out[y * width + x] = (s / ((y1 - y0) * (x1 - x0)) as f64) as f32;
+        }
+    }
+    out
+}
+
+/// The guided filter of `p` with guide `guide`, radius `r`, regularisation `eps`.
+pub fn guided_filter(guide: &[f32], p: &[f32], width: usize, height: usize, r: usize, eps: f32) -> Vec<f32> {
+    let mi = box_mean(guide, width, height, r);
+    let mp = box_mean(p, width, height, r);
+    let ip: Vec<f32> = guide.iter().zip(p).map(|(a, b)| a * b).collect();
+    let ii: Vec<f32> = guide.iter().map(|a| a * a).collect();
+    let mip = box_mean(&ip, width, height, r);
+    let mii = box_mean(&ii, width, height, r);
+    let a: Vec<f32> = (0..width * height).map(|k| (mip[k] - mi[k] * mp[k]) / (mii[k] - mi[k] * mi[k] + eps)).collect();
+    let b: Vec<f32> = (0..width * height).map(|k| mp[k] - a[k] * mi[k]).collect();
+    let ma = box_mean(&a, width, height, r);
+    let mb = box_mean(&b, width, height, r);
+    (0..width * height).map(|k| ma[k] * guide[k] + mb[k]).collect()
+}
+
+/// The largest 4-connected blob of `mask > ½`, with the holes that do not touch the border
+/// filled.
+pub fn largest_blob(mask: &[f32], width: usize, height: usize) -> Vec<f32> {
+    let fg: Vec<bool> = mask.iter().map(|&v| v > 0.5).collect();
+    let label = |want: bool, seeds: &mut dyn Iterator<Item = usize>| -> Vec<Vec<usize>> {
+        let mut seen = vec![false; width * height];
+        let mut blobs = Vec::new();
+        for s in seeds {
+            if seen[s] || fg[s] != want {
+                continue;
+            }
+            let mut blob = vec![s];
+            seen[s] = true;
+            let mut k = 0;
+            while k < blob.len() {
+                let p = blob[k];
+                k += 1;
+                let (x, y) = (p % width, p / width);
+                let nb = [
+                    (x > 0).then(|| p - 1),
+                    (x + 1 < width).then(|| p + 1),
+                    (y > 0).then(|| p - width),
+                    (y + 1 < height).then(|| p + width),
+                ];
+                for q in nb.into_iter().flatten() {
+                    if !seen[q] && fg[q] == want {
+                        seen[q] = true;
+                        blob.push(q);
+                    }
+                }
+            }
+            blobs.push(blob);
+        }
+        blobs
+    };
+    let blobs = label(true, &mut (0..width * height));
+    let Some(big) = blobs.iter().max_by_key(|b| b.len()) else { return vec![0.0; width * height] };
+    let mut out = vec![0f32; width * height];
+    big.iter().for_each(|&p| out[p] = 1.0);
+    // Background reachable from the border stays background; every other pixel is filled.
+    let keep: Vec<bool> = out.iter().map(|&v| v > 0.5).collect();
+    let mut outside = vec![false; width * height];
+    let mut stack: Vec<usize> = (0..width * height)
+        .filter(|&p| (p % width == 0 || p % width == width - 1 || p / width == 0 || p / width == height - 1) && !keep[p])
+        .collect();
+    stack.iter().for_each(|&p| outside[p] = true);
+    while let Some(p) = stack.pop() {
+        let (x, y) = (p % width, p / width);
+        let nb = [
+            (x > 0).then(|| p - 1),
+            (x + 1 < width).then(|| p + 1),
+            (y > 0).then(|| p - width),
+            (y + 1 < height).then(|| p + width),
+        ];
+        for q in nb.into_iter().flatten() {
+            if !outside[q] && !keep[q] {
+                outside[q] = true;
+                stack.push(q);
+            }
+        }
+    }
+    outside.iter().map(|&o| if o { 0.0 } else { 1.0 }).collect()
+}
+
+/// A pixel mask (`1` = foreground) of a `width × height` image with row-major RGB in [0, 1]
+/// from an `h × w` cell score.
+pub fn refine_foreground(
+    score: &[f32],
+    h: usize,
+    w: usize,
+    rgb: &[f32],
+    width: usize,
+    height: usize,
+    cfg: &RefineConfig,
+) -> Vec<f32> {
+    let up = upsample_cells(score, h, w, width, height);
+    let guide: Vec<f32> = rgb.chunks(3).map(|c| 0.299 * c[0] + 0.587 * c[1] + 0.114 * c[2]).collect();
+    let cell = (width as f32 / w as f32).max(height as f32 / h as f32);
+    let r = ((cfg.radius_cells * cell).round() as usize).max(1);
+    let q = guided_filter(&guide, &up, width, height, r, cfg.eps);
+    let m: Vec<f32> = q.iter().map(|&v| if v > 0.5 { 1.0 } else { 0.0 }).collect();
+    if cfg.largest_blob { largest_blob(&m, width, height) } else { m }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A disc on a contrasting background, seen through 8×8-pixel cells: the refined mask
+    /// follows the disc's edge far better than the blocky cell mask does.
+    #[test]
+    fn snaps_a_blocky_mask_to_the_image_edge() {
+        let (wd, ht, cells) = (64usize, 64usize, 8usize);
+        let inside = |x: f32, y: f32| (x - 30.0).powi(2) + (y - 33.0).powi(2) < 18.0f32.powi(2);
+        let truth: Vec<f32> =
+            (0..wd * ht).map(|k| if inside((k % wd) as f32 + 0.5, (k / wd) as f32 + 0.5) { 1.0 } else { 0.0 }).collect();
+        let rgb: Vec<f32> = truth.iter().flat_map(|&t| if t > 0.5 { [0.8, 0.5, 0.2] } else { [0.1, 0.2, 0.3] }).collect();
+        // The cell score: the disc's coverage of each cell.
+        let score: Vec<f32> = (0..cells * cells)
+            .map(|c| {
+                let (ci, cj) = (c / cells, c % cells);
+                let mut s = 0.0;
+                for y in ci * 8..ci * 8 + 8 {
+                    for x in cj * 8..cj * 8 + 8 {
+                        s += truth[y * wd + x];
+                    }
+                }
+                s / 64.0
+            })
+            .collect();
+        let blocky: Vec<f32> = (0..wd * ht)
+            .map(|k| if score[(k / wd / 8) * cells + (k % wd) / 8] > 0.5 { 1.0 } else { 0.0 })
+            .collect();
+        let refined = refine_foreground(&score, cells, cells, &rgb, wd, ht, &RefineConfig::default());
+        let iou = |m: &[f32]| {
+            let i = m.iter().zip(&truth).filter(|(a, b)| **a > 0.5 && **b > 0.5).count() as f64;
+            let u = m.iter().zip(&truth).filter(|(a, b)| **a > 0.5 || **b > 0.5).count() as f64;
+            i / u
+        };
+        assert!(iou(&refined) > 0.95, "refined IoU {}", iou(&refined));
+        assert!(iou(&refined) > iou(&blocky) + 0.02, "refined {} vs blocky {}", iou(&refined), iou(&blocky));
+    }
+
+    #[test]
+    fn keeps_the_largest_blob_and_fills_holes() {
+        let (w, h) = (10, 10);
+        let mut m = vec![0f32; w * h];
+        for y in 1..7 {
+            for x in 1..7 {
+                m[y * w + x] = 1.0;
+            }
+        }
+        m[3 * w + 3] = 0.0; // a hole
+        m[9 * w + 9] = 1.0; // a speck
+        let out = largest_blob(&m, w, h);
+        assert_eq!(out[3 * w + 3], 1.0);
+        assert_eq!(out[9 * w + 9], 0.0);
+        assert_eq!(out.iter().sum::<f32>(), 36.0);
+    }
+}
