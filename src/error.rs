@@ -70,8 +70,8 @@ pub enum Error {
     /// The builder was given no images.
     #[error("no images given (`OptimizerBuilder::images` or `inputs`)")]
     NoImages,
-    /// The builder was given images but no masks.
-    #[error("{images}: masks are required (automatic DINO masks are not implemented yet)")]
+    /// The builder was given images without masks and without features to estimate them.
+    #[error("{images}: images without masks need a feature source to estimate them (give masks, features or a DINO model)")]
     NoMasks {
         /// The images folder.
         images: PathBuf,

@@ -34,6 +34,7 @@ pub type ProgressFn = Arc<dyn Fn(&Progress<'_>) + Send + Sync>;
 pub struct OptimizerBuilder {
     images: Option<PathBuf>,
     masks: Option<PathBuf>,
+    features: Option<PathBuf>,
     inputs: Option<ImageSet>,
     skeleton: Option<Skeleton>,
     skeleton_file: Option<PathBuf>,
@@ -156,9 +157,18 @@ impl OptimizerBuilder {
         self
     }
 
-    /// Folder of masks named like the images (required until DINO masks land).
+    /// Folder of masks named like the images. Optional with a feature source: images
+    /// without a mask get one by co-segmentation of the features; user masks override.
     pub fn masks(mut self, dir: impl AsRef<Path>) -> Self {
         self.masks = Some(dir.as_ref().to_path_buf());
+        self
+    }
+
+    /// Folder of precomputed descriptors, `NAME.safetensors` per image (tensor `features`
+    /// float32 `[D, h, w]` over the whole image, optional `saliency` `[h, w]`): what
+    /// `artic3d features` writes, or any extractor's output in that format.
+    pub fn features(mut self, dir: impl AsRef<Path>) -> Self {
+        self.features = Some(dir.as_ref().to_path_buf());
         self
     }
 
@@ -231,14 +241,26 @@ impl OptimizerBuilder {
     pub fn build(self) -> Result<Optimizer> {
         let inputs = match (self.inputs, &self.images) {
             (Some(i), _) => i,
-            (None, Some(dir)) => {
-                let masks = self.masks.as_ref().ok_or_else(|| Error::NoMasks { images: dir.clone() })?;
-                ImageSet::read(dir, masks)?
-            }
+            (None, Some(dir)) => ImageSet::read_with(dir, self.masks.as_deref())?,
             (None, None) => return Err(Error::NoImages),
         };
         let config = self.config.unwrap_or_default();
         config.validate()?;
+        let inputs = match &self.features {
+            Some(dir) => {
+                let maps = artic3d_core::read_feature_dir(dir, &inputs.names())?;
+                inputs.with_features(maps)?
+            }
+            None => inputs,
+        };
+        let inputs = if inputs.has_masks() {
+            inputs
+        } else if inputs.features().is_some() {
+            let masks = artic3d_core::estimate_masks(&inputs, &config.semantics)?;
+            inputs.with_masks(masks)?
+        } else {
+            return Err(Error::NoMasks { images: self.images.clone().unwrap_or_default() });
+        };
         let mut discovery = None;
         let discovery_config = self.discovery_config.unwrap_or_default();
         let skeleton = match (self.skeleton, &self.skeleton_file) {

@@ -37,7 +37,7 @@ use crate::error::{Error, Result, io_err};
 const GENERATOR: &str = concat!("artic3d ", env!("CARGO_PKG_VERSION"));
 
 /// Writes `bytes` to `path` atomically: a temporary file beside it, then renamed over it.
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let mut name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
     name.push(".tmp");
     let tmp = path.with_file_name(name);

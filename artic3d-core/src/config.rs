@@ -4,6 +4,8 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+use crate::semantics::config::SemanticsConfig;
+
 /// A group of trainable parameters.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -31,6 +33,8 @@ pub enum Loss {
     Sil,
     /// Semantic consistency between image cells and surface points (§8.1).
     Feat,
+    /// Part-cluster centres against the projected bone midpoints (§8.3).
+    PartCent,
     /// Canonical-pose symmetry of the joints (§8.4).
     CanPrior,
     /// Global rotation prior (§8.5).
@@ -200,6 +204,10 @@ pub struct AzimuthSearch {
     /// [`ReconstructConfig::camera_distance`] is not set; the one whose hypotheses fit the
     /// collection's silhouettes best is kept. Empty: orthographic only (the reference).
     pub perspective_distances: Vec<f64>,
+    /// With features: how much a hypothesis' semantic disagreement with the collection's
+    /// consensus costs against its silhouette IoU (score = IoU − weight × disagreement /
+    /// mean disagreement); this is what makes head/tail and front/hind swaps lose.
+    pub feature_weight: f64,
 }
 
 impl Default for AzimuthSearch {
@@ -211,6 +219,7 @@ impl Default for AzimuthSearch {
             tilts: vec![0.0, 0.4],
             sil: 0.1,
             perspective_distances: vec![3.0, 6.0],
+            feature_weight: 0.1,
         }
     }
 }
@@ -247,6 +256,9 @@ pub struct ReconstructConfig {
     /// fixes a perspective camera at that distance (world units = half crop widths); 0 or
     /// less fixes the method's orthographic camera.
     pub camera_distance: Option<f64>,
+    /// The feature pipeline (PCA, part clusters, co-segmentation), used when the collection
+    /// has descriptors.
+    pub semantics: SemanticsConfig,
 }
 
 impl Default for ReconstructConfig {
@@ -293,7 +305,7 @@ fn joint_schedule(scale: f64) -> Vec<StageConfig> {
     };
     // The reference's G also weighs `part_cent` 0.5; that term needs DINO part clusters and
     // is not in this table until they exist.
-    let g = LossWeights::of(&[(Feat, 0.5), (GlobalPrior, 0.5)]);
+    let g = LossWeights::of(&[(Feat, 0.5), (PartCent, 0.5), (GlobalPrior, 0.5)]);
     let mut v = vec![st("G", vec![GlobalPose], it(100), 0.05, 0, 2, false, 2.0, g)];
     for (i, lev) in [1, 2, 3].iter().enumerate() {
         v.push(st(
@@ -391,6 +403,7 @@ impl ReconstructConfig {
             instance_stages: instance_schedule(1.0, 5, 4),
             export_level: 4,
             camera_distance: None,
+            semantics: SemanticsConfig::default(),
         }
     }
 
@@ -409,6 +422,7 @@ impl ReconstructConfig {
             instance_stages: instance_schedule(0.1, 3, 3),
             export_level: 3,
             camera_distance: None,
+            semantics: SemanticsConfig::default(),
         }
     }
 

@@ -131,6 +131,22 @@ pub enum CoreError {
         /// The image name.
         name: String,
     },
+    /// A photo has no feature file of the same name in the feature folder.
+    #[error("{path}: no feature file for image {name}")]
+    MissingFeatures {
+        /// The file that was looked for.
+        path: PathBuf,
+        /// The image name.
+        name: String,
+    },
+    /// A feature file is unreadable or malformed (wrong tensor name, rank, dtype, NaN).
+    #[error("{path}: {message}")]
+    FeatureFile {
+        /// The feature file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
     /// A mask's size differs from its photo's.
     #[error("{path}: mask is {}×{} but the image is {}×{}", mask.0, mask.1, image.0, image.1)]
     MaskSize {

@@ -20,6 +20,7 @@ mod mlp;
 mod model;
 mod reconstruct;
 mod rendering;
+pub mod semantics;
 mod sphere;
 pub mod stages;
 mod texture;
@@ -27,8 +28,9 @@ mod twins;
 
 pub use config::{AzimuthSearch, Loss, LossWeights, ReconstructConfig, SigmaDecay, StageConfig, Variable};
 pub use data::{
-    Crop, IMAGE_EXTENSIONS, ImageSet, InputImage, MASK_THRESHOLD, MIN_IMAGE_SIDE, Observations, downsample_mask,
-    find_named, list_images, mask_box_crop, read_mask, resample, sample_nearest,
+    Crop, FEATURES_TENSOR, FeatureMap, IMAGE_EXTENSIONS, ImageSet, InputImage, MASK_THRESHOLD, MIN_IMAGE_SIDE,
+    Observations, SALIENCY_TENSOR, downsample_mask, feature_path, find_named, list_images, mask_box_crop,
+    read_feature_dir, read_mask, resample, sample_nearest,
 };
 pub use error::{CoreError, Result};
 pub use euler::euler_to_matrix;
@@ -38,6 +40,9 @@ pub use mlp::{FIRST_INSTANCE_LAYER, MLP_LAYERS, PartMlps};
 pub use model::{ArticulatedModel, InstanceParams, Posed, part_faces, sphere_tensor, to_screen};
 pub use reconstruct::{Reconstruction, reconstruct};
 pub use rendering::{render_masks, render_masks_with, render_part_labels};
+pub use semantics::config::SemanticsConfig;
+pub use semantics::masks::estimate_masks;
+pub use semantics::standin::{StandinConfig, StandinEmbedding};
 pub use sphere::SphereMesh;
 pub use stages::{
     Hooks, InstanceDetail, Progress, RunContext, StageReport, Step, Subject, recentre_rest_pose, refine_instance,

@@ -67,6 +67,10 @@ pub struct ArticulatedModel {
     r_init: Tensor,
     mirror: std::sync::Mutex<HashMap<u32, Tensor>>,
     initial_codes: Tensor,
+    /// `[nb · d]` the per-part descriptors ψ of the `feat` loss (empty without features).
+    part_features: std::sync::Mutex<Vec<f32>>,
+    /// The part cluster of every bone, for `part_cent` (empty without clusters).
+    bone_clusters: std::sync::Mutex<Vec<usize>>,
 }
 
 impl ArticulatedModel {
@@ -138,7 +142,33 @@ impl ArticulatedModel {
             r_init,
             mirror: std::sync::Mutex::new(HashMap::new()),
             initial_codes,
+            part_features: std::sync::Mutex::new(Vec::new()),
+            bone_clusters: std::sync::Mutex::new(Vec::new()),
         })
+    }
+
+    /// `[nb · d]` the per-part descriptors ψ (spec §8.1 `feat_verts`; empty without features).
+    pub fn part_features(&self) -> Vec<f32> {
+        self.part_features.lock().map(|g| g.clone()).unwrap_or_default()
+    }
+
+    /// Replaces ψ.
+    pub fn set_part_features(&self, psi: Vec<f32>) {
+        if let Ok(mut g) = self.part_features.lock() {
+            *g = psi;
+        }
+    }
+
+    /// The part cluster of every bone (for `part_cent`; empty when unknown).
+    pub fn bone_clusters(&self) -> Vec<usize> {
+        self.bone_clusters.lock().map(|g| g.clone()).unwrap_or_default()
+    }
+
+    /// Replaces the bone-to-cluster assignment.
+    pub fn set_bone_clusters(&self, clusters: Vec<usize>) {
+        if let Ok(mut g) = self.bone_clusters.lock() {
+            *g = clusters;
+        }
     }
 
     /// The device the parameters live on.

@@ -10,6 +10,7 @@ use crate::data::{ImageSet, Observations};
 use crate::error::{CoreError, Result};
 use crate::job::Job;
 use crate::model::ArticulatedModel;
+use crate::stages::consensus::{PartDescriptors, consensus, describe_parts};
 use crate::stages::search::search_initial_pose;
 use crate::stages::{Hooks, InstanceDetail, RunContext, StageReport, Subject, refine_instance, run_stage};
 
@@ -73,12 +74,12 @@ pub fn reconstruct(
         return Err(CoreError::Input("no images".into()));
     }
     let n = inputs.len();
-    let obs = Observations::new(inputs, cfg.size, cfg.crop_margin, cfg.feature_grid, device)?;
+    let obs = Observations::with_semantics(inputs, cfg.size, cfg.crop_margin, cfg.feature_grid, &cfg.semantics, device)?;
     let mut stages = Vec::new();
     let (azimuth, found) = if let Some(given) = skeleton_azimuths(inputs, skeleton)? {
         (given, None)
     } else if cfg.azimuth_search.candidates > 0 {
-        let found = search_initial_pose(&Job { inputs, skeleton, cfg, seed, device, hooks })?;
+        let found = search_initial_pose(&Job { inputs, skeleton, cfg, seed, device, hooks }, &obs.grid)?;
         stages.extend(found.reports.iter().cloned());
         (found.azimuth.clone(), Some(found))
     } else {
@@ -86,18 +87,36 @@ pub fn reconstruct(
     };
     let mut model = ArticulatedModel::new(skeleton, n, &azimuth, cfg.init_scale, seed, device)?;
     model.camera_distance = cfg.camera_distance.filter(|&d| d > 0.0);
+    let ids: Vec<usize> = (0..n).collect();
+    let mut agreed = None;
     if let Some(f) = found {
         f.params.copy_into(&model.instances)?;
         model.camera_distance = f.camera_distance;
+        agreed = f.semantics;
     }
-    let ids: Vec<usize> = (0..n).collect();
+    if obs.grid.dim > 0 {
+        // ψ and the bones' clusters: the search's consensus, or what the initial poses see.
+        let c = match agreed {
+            Some(c) => c,
+            None => {
+                let level = cfg.joint_stages.first().map_or(2, |s| s.mesh_level);
+                let descs = describe_parts(&model, &ids, &ids, level, &obs.grid)?;
+                let hyps: Vec<Vec<PartDescriptors>> = descs.into_iter().map(|d| vec![d]).collect();
+                let ious = vec![vec![1.0]; n];
+                consensus(&hyps, &ious, 0.0, model.num_parts(), obs.grid.dim)
+            }
+        };
+        model.set_part_features(c.psi);
+        model.set_bone_clusters(c.bone_clusters);
+    }
     let subject = Subject::Collection { ids: &ids, images: &ids };
     let ctx = RunContext { obs: &obs, faces_per_pixel: cfg.faces_per_pixel, reg_level: cfg.reg_level, hooks };
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let searched = !stages.is_empty();
     for (si, stage) in cfg.joint_stages.iter().enumerate() {
-        // The search has run the global stage on the chosen hypotheses already.
-        if si == 0 && searched && stage.iters <= cfg.azimuth_search.iters {
+        // The search has run the global stage on the chosen hypotheses already (without
+        // the semantic terms, so with features it runs again).
+        if si == 0 && searched && obs.grid.dim == 0 && stage.iters <= cfg.azimuth_search.iters {
             continue;
         }
         stages.push(run_stage(&mut model, stage, &subject, &ctx, &mut rng)?);

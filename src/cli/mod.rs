@@ -4,6 +4,7 @@ mod eval;
 mod reconstruct;
 mod render;
 mod skeleton;
+mod standin;
 mod synth;
 
 use clap::{Parser, Subcommand};
@@ -28,6 +29,9 @@ enum Command {
     Skeleton(skeleton::SkeletonArgs),
     /// Evaluate a run folder: keypoint-transfer PCK, mask IoU, CLIP similarity (eval.json).
     Eval(eval::EvalArgs),
+    /// Write DINO-like stand-in descriptors for a rendered set with face-id maps (testing the
+    /// feature path without DINO weights).
+    StandinFeatures(standin::StandinArgs),
 }
 
 /// Runs a parsed command line.
@@ -38,6 +42,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Reconstruct(a) => reconstruct::run(a),
         Command::Skeleton(a) => skeleton::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::StandinFeatures(a) => standin::run(a),
     }
 }
 

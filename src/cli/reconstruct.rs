@@ -22,9 +22,14 @@ pub struct ReconstructArgs {
     /// Folder of input PNG images.
     #[arg(long)]
     images: PathBuf,
-    /// Folder of foreground masks named like the images (required for now).
+    /// Folder of foreground masks named like the images (optional with --features: images
+    /// without one get a mask by co-segmentation of the features).
     #[arg(long)]
     masks: Option<PathBuf>,
+    /// Folder of descriptor files (`NAME.safetensors`, tensor `features` [D, h, w], optional
+    /// `saliency` [h, w]), as `artic3d features` writes.
+    #[arg(long)]
+    features: Option<PathBuf>,
     /// Skeleton JSON; without it the skeleton is discovered from the masks.
     #[arg(long)]
     skeleton: Option<PathBuf>,
@@ -77,6 +82,9 @@ pub fn run(a: ReconstructArgs) -> anyhow::Result<()> {
         && let Some(d) = file.discovery
     {
         builder = builder.discovery_config(d);
+    }
+    if let Some(f) = &a.features {
+        builder = builder.features(f);
     }
     if let Some(m) = &a.masks {
         builder = builder.masks(m);

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use image::{DynamicImage, ImageDecoder, ImageReader};
 
 use crate::data::crop::{Crop, mask_box_crop, resample, sample_nearest};
+use crate::data::features::FeatureMap;
 use crate::error::{CoreError, Result};
 
 /// Smallest accepted input side, pixels.
@@ -60,17 +61,26 @@ impl InputImage {
         )
     }
 
-    /// Checks sizes and values.
+    /// Whether the image has a mask (an image read without one has an empty `mask` until
+    /// [`ImageSet::with_masks`] gives it one).
+    pub fn has_mask(&self) -> bool {
+        !self.mask.is_empty()
+    }
+
+    /// Checks sizes and values (a missing mask is allowed here; it is required where a crop
+    /// is taken).
     fn validate(&self) -> Result<()> {
         let path = PathBuf::from(&self.name);
         check_side(&path, self.width, self.height)?;
         let px = self.width as usize * self.height as usize;
-        for (what, len, expected) in [("RGB", self.rgb.len(), px * 3), ("mask", self.mask.len(), px)] {
+        let rgb = ("RGB", self.rgb.len(), px * 3);
+        let mask = ("mask", self.mask.len(), px);
+        for (what, len, expected) in if self.has_mask() { vec![rgb, mask] } else { vec![rgb] } {
             if len != expected {
                 return Err(CoreError::Length { what: format!("{} ({what} values)", self.name), expected, got: len });
             }
         }
-        check_not_empty(&path, &self.mask)
+        if self.has_mask() { check_not_empty(&path, &self.mask) } else { Ok(()) }
     }
 }
 
@@ -104,6 +114,8 @@ fn check_not_empty(path: &Path, mask: &[f32]) -> Result<()> {
 #[derive(Clone, Debug)]
 pub struct ImageSet {
     images: Vec<InputImage>,
+    /// Per-image descriptor maps, in the images' order, when a feature source was given.
+    features: Option<Vec<FeatureMap>>,
 }
 
 impl std::ops::Deref for ImageSet {
@@ -182,7 +194,7 @@ impl ImageSet {
             }
         }
         images.iter().try_for_each(InputImage::validate)?;
-        Ok(Self { images })
+        Ok(Self { images, features: None })
     }
 
     /// Reads every photo of `images` (PNG, JPEG or WebP, EXIF orientation applied) and the
@@ -192,6 +204,16 @@ impl ImageSet {
     /// A missing folder, no photos, an unreadable or tiny photo, a missing mask, a mask of
     /// another size, or an empty mask — each naming the file.
     pub fn read(images: &Path, masks: &Path) -> Result<Self> {
+        Self::read_with(images, Some(masks))
+    }
+
+    /// [`ImageSet::read`] with the masks optional: without a folder every image is read
+    /// without a mask (greyscale and RGBA photos are converted to RGB), for masks estimated
+    /// from features later ([`ImageSet::with_masks`]).
+    ///
+    /// # Errors
+    /// As [`ImageSet::read`].
+    pub fn read_with(images: &Path, masks: Option<&Path>) -> Result<Self> {
         let files = list_images(images)?;
         if files.is_empty() {
             return Err(CoreError::NoImages { dir: images.to_path_buf(), what: "images" });
@@ -201,17 +223,75 @@ impl ImageSet {
             let img = decode(&f)?.to_rgb8();
             let (w, h) = img.dimensions();
             check_side(&f, w, h)?;
-            let mpath = find_named(masks, &name, &IMAGE_EXTENSIONS)
-                .ok_or_else(|| CoreError::MissingMask { path: masks.join(&name), name: name.clone() })?;
-            let (mw, mh, mask) = read_mask(&mpath)?;
-            if (mw, mh) != (w, h) {
-                return Err(CoreError::MaskSize { path: mpath, mask: (mw, mh), image: (w, h) });
-            }
-            check_not_empty(&mpath, &mask)?;
+            let mask = match masks {
+                Some(masks) => {
+                    let mpath = find_named(masks, &name, &IMAGE_EXTENSIONS)
+                        .ok_or_else(|| CoreError::MissingMask { path: masks.join(&name), name: name.clone() })?;
+                    let (mw, mh, mask) = read_mask(&mpath)?;
+                    if (mw, mh) != (w, h) {
+                        return Err(CoreError::MaskSize { path: mpath, mask: (mw, mh), image: (w, h) });
+                    }
+                    check_not_empty(&mpath, &mask)?;
+                    mask
+                }
+                None => Vec::new(),
+            };
             let rgb = img.pixels().flat_map(|p| p.0.map(|c| f32::from(c) / 255.0)).collect();
             out.push(InputImage { name, rgb, mask, width: w, height: h });
         }
-        Ok(Self { images: out })
+        Ok(Self { images: out, features: None })
+    }
+
+    /// Whether every image has a mask.
+    pub fn has_masks(&self) -> bool {
+        self.images.iter().all(InputImage::has_mask)
+    }
+
+    /// Fails with [`CoreError::MissingMask`] naming the first image without a mask.
+    ///
+    /// # Errors
+    /// An image without a mask.
+    pub fn require_masks(&self) -> Result<()> {
+        match self.images.iter().find(|i| !i.has_mask()) {
+            Some(i) => Err(CoreError::MissingMask { path: PathBuf::from(&i.name), name: i.name.clone() }),
+            None => Ok(()),
+        }
+    }
+
+    /// The set with these masks (one per image, in order, at the image's resolution), for
+    /// images that have none; images that have a mask keep theirs (user masks override
+    /// estimated ones).
+    ///
+    /// # Errors
+    /// A count or size mismatch, or an empty mask.
+    pub fn with_masks(mut self, masks: Vec<Vec<f32>>) -> Result<Self> {
+        if masks.len() != self.images.len() {
+            return Err(CoreError::Length { what: "masks".into(), expected: self.images.len(), got: masks.len() });
+        }
+        for (img, m) in self.images.iter_mut().zip(masks) {
+            if !img.has_mask() {
+                img.mask = m;
+                img.validate()?;
+            }
+        }
+        Ok(self)
+    }
+
+    /// The set with one descriptor map per image (in order).
+    ///
+    /// # Errors
+    /// A count mismatch.
+    pub fn with_features(mut self, features: Vec<FeatureMap>) -> Result<Self> {
+        if features.len() != self.images.len() {
+            return Err(CoreError::Length { what: "feature maps".into(), expected: self.images.len(), got: features.len() });
+        }
+        self.features = Some(features);
+        Ok(self)
+    }
+
+    /// The descriptor maps, when a feature source was given.
+    pub fn features(&self) -> Option<&[FeatureMap]> {
+        self.features.as_deref()
     }
 
     /// The images, in name order.

@@ -2,6 +2,7 @@
 //! working resolution ([`Observations`]).
 
 mod crop;
+mod features;
 mod image_set;
 mod observations;
 
@@ -9,4 +10,5 @@ pub use crop::{Crop, downsample_mask, mask_box_crop, resample, sample_nearest};
 pub use image_set::{
     IMAGE_EXTENSIONS, ImageSet, InputImage, MASK_THRESHOLD, MIN_IMAGE_SIDE, find_named, list_images, read_mask,
 };
+pub use features::{FEATURES_TENSOR, FeatureMap, SALIENCY_TENSOR, feature_path, read_feature_dir};
 pub use observations::Observations;

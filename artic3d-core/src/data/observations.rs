@@ -7,6 +7,8 @@ use crate::data::crop::{Crop, downsample_mask};
 use crate::data::image_set::ImageSet;
 use crate::error::{CoreError, Result};
 use crate::losses::FeatureGrid;
+use crate::semantics::config::SemanticsConfig;
+use crate::semantics::grid::fill_semantic_grid;
 
 /// The collection at the working resolution.
 #[derive(Clone, Debug)]
@@ -36,9 +38,26 @@ impl Observations {
     /// # Errors
     /// Tensor errors, or an empty collection.
     pub fn new(inputs: &ImageSet, size: usize, margin: f64, hw: usize, device: &Device) -> Result<Self> {
+        Self::with_semantics(inputs, size, margin, hw, &SemanticsConfig::default(), device)
+    }
+
+    /// [`Observations::new`] with the feature pipeline's settings: when the set has
+    /// descriptors, the grid also gets their PCA features and part clusters.
+    ///
+    /// # Errors
+    /// As [`Observations::new`]; an image without a mask.
+    pub fn with_semantics(
+        inputs: &ImageSet,
+        size: usize,
+        margin: f64,
+        hw: usize,
+        semantics: &SemanticsConfig,
+        device: &Device,
+    ) -> Result<Self> {
         if inputs.is_empty() {
             return Err(CoreError::NoInputs);
         }
+        inputs.require_masks()?;
         let n = inputs.len();
         let mut crops = Vec::with_capacity(n);
         let mut rgbs = Vec::with_capacity(n);
@@ -55,13 +74,15 @@ impl Observations {
         }
         let images = Tensor::from_vec(rgbs.concat(), (n, size, size, 3), device)?;
         let mt = Tensor::from_vec(masks.concat(), (n, size, size), device)?;
+        let mut grid = FeatureGrid::from_masks(hw, lows);
+        fill_semantic_grid(&mut grid, inputs, &crops, semantics)?;
         Ok(Self {
             names: inputs.iter().map(|i| i.name.clone()).collect(),
             size,
             images,
             masks: mt,
             crops,
-            grid: FeatureGrid::from_masks(hw, lows),
+            grid,
             mask_values: masks,
             rgb_values: rgbs,
         })

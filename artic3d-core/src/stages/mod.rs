@@ -7,6 +7,7 @@
 //! [`StageConfig`]: crate::StageConfig
 //! [`Loss`]: crate::Loss
 
+pub(crate) mod consensus;
 mod instance;
 mod report;
 mod runner;

@@ -14,6 +14,7 @@ use crate::error::{CoreError, Result};
 use crate::model::{ArticulatedModel, sphere_tensor, to_screen};
 use crate::stages::report::{Progress, StageReport};
 use crate::stages::step::{StageData, Step};
+use crate::semantics::psi::{ema_update, part_feature_average};
 use crate::stages::subject::{RunContext, Subject};
 
 /// Re-centres the rest pose on the mean instance pose (spec §9.2 step 1).
@@ -91,6 +92,7 @@ pub fn run_stage(
     let start = Instant::now();
     let weights = &stage.weights;
     let pose_prior = subject.is_collection() && weights.uses(Loss::PosePrior);
+    let ema = subject.is_collection() && weights.uses(Loss::Feat) && ctx.obs.grid.dim > 0;
     if pose_prior {
         recentre_rest_pose(model)?;
     }
@@ -152,6 +154,14 @@ pub fn run_stage(
         }
         last_good = Snapshot::take(&vars)?;
         adam.step(&grads)?;
+        if ema && !model.part_features().is_empty() {
+            // Spec §8.1: ψ follows the descriptors under each part's vertices.
+            let uv: Vec<f32> = (screen.narrow(2, 0, 2)? / size as f64)?.flatten_all()?.to_vec1()?;
+            let avg = part_feature_average(&ctx.obs.grid, subject.images(), &uv, data.sphere.num_verts());
+            let mut psi = model.part_features();
+            ema_update(&mut psi, &avg);
+            model.set_part_features(psi);
+        }
         report.iters = j + 1;
         if let Some(p) = ctx.hooks.progress {
             p(&Progress { stage: &report.name, iter: j + 1, iters: stage.iters, loss: total_value });

@@ -21,9 +21,11 @@ use crate::config::{Loss, Variable};
 use crate::data::Observations;
 use crate::error::{CoreError, Result};
 use crate::job::Job;
+use crate::losses::FeatureGrid;
 use crate::metrics::mask_iou;
 use crate::model::{ArticulatedModel, InstanceParams};
 use crate::rendering::render_masks;
+use crate::stages::consensus::{Consensus, PartDescriptors, consensus, describe_parts};
 use crate::stages::report::StageReport;
 use crate::stages::runner::run_stage;
 use crate::stages::subject::{RunContext, Subject};
@@ -69,6 +71,8 @@ impl ParamValues {
 /// What the search found.
 pub(crate) struct SearchResult {
     pub azimuth: Vec<f64>,
+    /// With features: the consensus ψ and bone clusters of the chosen hypotheses.
+    pub semantics: Option<Consensus>,
     pub camera_distance: Option<f64>,
     pub params: ParamValues,
     pub reports: Vec<StageReport>,
@@ -84,13 +88,20 @@ fn best_per_image(masks: &[Vec<f32>], obs: &Observations, n: usize, per: usize) 
         .collect()
 }
 
-pub(crate) fn search_initial_pose(job: &Job<'_>) -> Result<SearchResult> {
+/// `semantic` is the main observations' grid: with features, its descriptors and clusters
+/// replace the search's own (one PCA basis for ψ throughout).
+pub(crate) fn search_initial_pose(job: &Job<'_>, semantic: &FeatureGrid) -> Result<SearchResult> {
     let Job { inputs, skeleton, cfg, seed, device, hooks } = *job;
     let s = &cfg.azimuth_search;
     let n = inputs.len();
     let tilts = if s.tilts.is_empty() { vec![0.0] } else { s.tilts.clone() };
     let c = s.candidates * tilts.len();
-    let obs = Observations::new(inputs, s.size, cfg.crop_margin, cfg.feature_grid, device)?;
+    let mut obs = Observations::new(inputs, s.size, cfg.crop_margin, cfg.feature_grid, device)?;
+    if semantic.dim > 0 {
+        let masks = std::mem::take(&mut obs.grid.masks);
+        obs.grid = FeatureGrid { masks, ..semantic.clone() };
+    }
+    let features = obs.grid.dim > 0;
     let az: Vec<f64> =
         (0..n * c).map(|i| (i % s.candidates) as f64 * std::f64::consts::TAU / s.candidates as f64).collect();
     let mut model = ArticulatedModel::new(skeleton, n * c, &az, cfg.init_scale, seed, device)?;
@@ -142,7 +153,7 @@ pub(crate) fn search_initial_pose(job: &Job<'_>) -> Result<SearchResult> {
     let ids2: Vec<usize> = (0..H * n).collect();
     let images2: Vec<usize> = ids2.iter().map(|i| i / H).collect();
     let subject2 = Subject::Collection { ids: &ids2, images: &images2 };
-    let mut best_camera: Option<(f64, Option<f64>, ParamValues)> = None;
+    let mut best_camera: Option<(f64, Option<f64>, ParamValues, Option<Consensus>)> = None;
     for cam in cameras {
         let mut model2 = ArticulatedModel::new(skeleton, H * n, &vec![0.0; H * n], cfg.init_scale, seed, device)?;
         model2.camera_distance = cam;
@@ -165,12 +176,24 @@ pub(crate) fn search_initial_pose(job: &Job<'_>) -> Result<SearchResult> {
                 }
             }
         }
-        let winners: Vec<usize> = best2.iter().map(|b| b.0).collect();
-        if best_camera.as_ref().is_none_or(|(m, _, _)| mean_iou > *m) {
-            best_camera = Some((mean_iou, cam, v2.select(&winners)));
+        let mut winners: Vec<usize> = best2.iter().map(|b| b.0).collect();
+        let mut agreed = None;
+        if features {
+            // Every hypothesis' descriptors under its parts; the consensus picks per image.
+            let descs = describe_parts(&model2, &ids2, &images2, refine.mesh_level, &obs.grid)?;
+            let hyps: Vec<Vec<PartDescriptors>> = descs.chunks(H).map(<[PartDescriptors]>::to_vec).collect();
+            let ious: Vec<Vec<f64>> =
+                (0..n).map(|i| (i * H..(i + 1) * H).map(|k| mask_iou(&masks2[k], &obs.mask_values[i])).collect()).collect();
+            let c = consensus(&hyps, &ious, s.feature_weight, skeleton.num_bones(), obs.grid.dim);
+            winners = c.chosen.iter().enumerate().map(|(i, &h)| i * H + h).collect();
+            agreed = Some(c);
+        }
+        if best_camera.as_ref().is_none_or(|(m, _, _, _)| mean_iou > *m) {
+            best_camera = Some((mean_iou, cam, v2.select(&winners), agreed));
         }
     }
-    let (_, camera_distance, params) = best_camera.ok_or_else(|| CoreError::Config("no camera to search".into()))?;
+    let (_, camera_distance, params, semantics) =
+        best_camera.ok_or_else(|| CoreError::Config("no camera to search".into()))?;
     let azimuth = params.rot.iter().map(|r| f64::from(r[2])).collect();
-    Ok(SearchResult { azimuth, params, reports, camera_distance })
+    Ok(SearchResult { azimuth, semantics, params, reports, camera_distance })
 }

@@ -7,8 +7,9 @@ use candle_core::Tensor;
 use crate::config::Loss;
 use crate::error::{CoreError, Result};
 use crate::losses::{
+    FeatureGrid,
     canonical_prior_loss, feature_loss, global_prior_loss, inflation_loss, instance_prior_loss, laplacian_loss,
-    normal_consistency_loss, pose_prior_loss, shape_prior_loss, silhouette_loss, texture_init_loss, texture_loss,
+    normal_consistency_loss, part_center_loss, pose_prior_loss, shape_prior_loss, silhouette_loss, texture_init_loss, texture_loss,
 };
 use crate::mlp::{FIRST_INSTANCE_LAYER, MLP_LAYERS};
 use crate::model::vec3_rows;
@@ -22,6 +23,7 @@ impl Loss {
         match self {
             Self::Sil => "sil",
             Self::Feat => "feat",
+            Self::PartCent => "part_cent",
             Self::CanPrior => "can_prior",
             Self::GlobalPrior => "global_prior",
             Self::PosePrior => "pose_prior",
@@ -45,6 +47,10 @@ impl Loss {
         Ok(Some(match self {
             Self::Sil => sil(step)?,
             Self::Feat => feat(step)?,
+            Self::PartCent => match part_cent(step)? {
+                Some(t) => t,
+                None => return Ok(None),
+            },
             Self::CanPrior => canonical_prior_loss(&step.posed.joints_can, step.data.joint_mirror(step.model)?)?,
             Self::GlobalPrior => {
                 let ids = step.data.batch_ids(step.subject)?;
@@ -82,7 +88,58 @@ fn sil(step: &Step<'_>) -> Result<Tensor> {
 fn feat(step: &Step<'_>) -> Result<Tensor> {
     let uv = (step.screen.narrow(2, 0, 2)? / step.size() as f64)?;
     let images = step.subject.images();
-    feature_loss(&uv, &step.ctx.obs.grid, images, &[], step.sphere.num_verts(), step.stage.w_xy)
+    let psi = step.model.part_features();
+    let grid = &step.ctx.obs.grid;
+    // Without ψ (no features, or a search model) the term is the mask-only chamfer.
+    let psi = if grid.dim > 0 && psi.len() == step.model.num_parts() * grid.dim { psi } else { Vec::new() };
+    if psi.is_empty() && grid.dim > 0 {
+        let mask_only = FeatureGrid { dim: 0, ..grid.clone() };
+        return feature_loss(&uv, &mask_only, images, &[], step.sphere.num_verts(), step.stage.w_xy);
+    }
+    feature_loss(&uv, grid, images, &psi, step.sphere.num_verts(), step.stage.w_xy)
+}
+
+/// `part_cent` (spec §8.3): for the clusters of bone 1 and of the last bone, the mean of
+/// the projected midpoints of that cluster's bones against the cluster's centre in each
+/// image. `None` without clusters or a bone-to-cluster assignment.
+fn part_cent(step: &Step<'_>) -> Result<Option<Tensor>> {
+    let grid = &step.ctx.obs.grid;
+    let clusters = step.model.bone_clusters();
+    let nb = step.model.num_parts();
+    if grid.clusters() == 0 || clusters.len() != nb || nb < 2 {
+        return Ok(None);
+    }
+    let mut used: Vec<usize> = vec![clusters[1], clusters[nb - 1]];
+    used.dedup();
+    let used: Vec<usize> = used.into_iter().filter(|&c| c < grid.clusters()).collect();
+    if used.is_empty() {
+        return Ok(None);
+    }
+    let posed = &step.posed.joints;
+    let screen_j = crate::model::to_screen(posed, step.size(), step.model.camera_distance)?;
+    let uv = (screen_j.narrow(2, 0, 2)? / step.size() as f64)?;
+    let dev = uv.device();
+    // Averaging matrix [C, nj]: each used cluster's bones' two joints, weight ½ / count.
+    let nj = step.model.skeleton.num_joints();
+    let mut avg = vec![0f32; used.len() * nj];
+    for (ci, &c) in used.iter().enumerate() {
+        let bones: Vec<usize> = (0..nb).filter(|&b| clusters[b] == c).collect();
+        for &b in &bones {
+            let (p, ch) = step.model.skeleton.bone_joints(b);
+            avg[ci * nj + p] += 0.5 / bones.len() as f32;
+            avg[ci * nj + ch] += 0.5 / bones.len() as f32;
+        }
+    }
+    let avg = Tensor::from_vec(avg, (1, used.len(), nj), dev)?.broadcast_as((uv.dim(0)?, used.len(), nj))?.contiguous()?;
+    let centres = avg.matmul(&uv.contiguous()?)?;
+    let targets: Vec<f32> = step
+        .subject
+        .images()
+        .iter()
+        .flat_map(|&i| used.iter().flat_map(move |&c| grid.centres[i][c]))
+        .collect();
+    let targets = Tensor::from_vec(targets, (uv.dim(0)?, used.len(), 3), dev)?;
+    Ok(Some(part_center_loss(&centres, &targets)?))
 }
 
 fn instance_colors<'s>(step: &'s Step<'_>, term: Loss) -> Result<&'s Tensor> {

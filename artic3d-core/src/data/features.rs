@@ -1,0 +1,246 @@
+//! Per-image descriptor maps and the feature folder (`DIR/NAME.safetensors`, tensor
+//! `features` float32 `[D, h, w]` over the whole input image, optional `saliency` float32
+//! `[h, w]` in [0, 1]): what `artic3d features` writes and `reconstruct --features` reads.
+//! Any extractor can write it; cell `(i, j)` covers pixels `y ∈ [i·H/h, (i+1)·H/h)`,
+//! `x ∈ [j·W/w, (j+1)·W/w)`.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use candle_core::{DType, Device, Tensor};
+
+use crate::data::crop::Crop;
+use crate::error::{CoreError, Result};
+
+/// The tensor holding the descriptors.
+pub const FEATURES_TENSOR: &str = "features";
+/// The optional tensor holding the saliency.
+pub const SALIENCY_TENSOR: &str = "saliency";
+
+/// One image's descriptors on an `h × w` cell grid over the whole image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FeatureMap {
+    /// Descriptor dimension `D`.
+    pub dim: usize,
+    /// Grid rows.
+    pub h: usize,
+    /// Grid columns.
+    pub w: usize,
+    /// `[D · h · w]` channel-first, as in the file.
+    pub features: Vec<f32>,
+    /// `[h · w]` saliency in [0, 1], when known.
+    pub saliency: Option<Vec<f32>>,
+}
+
+fn bad(path: &Path, message: impl Into<String>) -> CoreError {
+    CoreError::FeatureFile { path: path.to_path_buf(), message: message.into() }
+}
+
+impl FeatureMap {
+    /// Checks the shapes and that every value is finite (saliency in [0, 1]).
+    ///
+    /// # Errors
+    /// [`CoreError::FeatureFile`] naming `path`.
+    pub fn validate(&self, path: &Path) -> Result<()> {
+        if self.dim == 0 || self.h == 0 || self.w == 0 {
+            return Err(bad(path, format!("`{FEATURES_TENSOR}` is [{}, {}, {}]: every side must be ≥ 1", self.dim, self.h, self.w)));
+        }
+        if self.features.len() != self.dim * self.h * self.w {
+            return Err(bad(path, "feature values do not match [D, h, w]"));
+        }
+        if let Some(k) = self.features.iter().position(|v| !v.is_finite()) {
+            return Err(bad(path, format!("`{FEATURES_TENSOR}` has a non-finite value at flat index {k}")));
+        }
+        if let Some(s) = &self.saliency {
+            if s.len() != self.h * self.w {
+                return Err(bad(path, format!("`{SALIENCY_TENSOR}` must be [{}, {}] like the features", self.h, self.w)));
+            }
+            if let Some(k) = s.iter().position(|v| !(0.0..=1.0).contains(v)) {
+                return Err(bad(path, format!("`{SALIENCY_TENSOR}` value {} at {k} is outside [0, 1]", s[k])));
+            }
+        }
+        Ok(())
+    }
+
+    /// Reads one feature file.
+    ///
+    /// # Errors
+    /// [`CoreError::FeatureFile`] for an unreadable file, a missing `features` tensor, a
+    /// wrong rank or dtype, or a NaN.
+    pub fn read(path: &Path) -> Result<Self> {
+        let tensors = candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| bad(path, e.to_string()))?;
+        let f = tensors.get(FEATURES_TENSOR).ok_or_else(|| {
+            let mut names: Vec<&String> = tensors.keys().collect();
+            names.sort();
+            bad(path, format!("no tensor `{FEATURES_TENSOR}` (the file has {names:?})"))
+        })?;
+        let (dim, h, w) = match *f.dims() {
+            [d, h, w] => (d, h, w),
+            _ => return Err(bad(path, format!("`{FEATURES_TENSOR}` must be [D, h, w], got {:?}", f.dims()))),
+        };
+        if f.dtype() != DType::F32 {
+            return Err(bad(path, format!("`{FEATURES_TENSOR}` must be float32, got {:?}", f.dtype())));
+        }
+        let features = f.flatten_all()?.to_vec1::<f32>()?;
+        let saliency = match tensors.get(SALIENCY_TENSOR) {
+            None => None,
+            Some(s) => {
+                if s.dims() != [h, w] || s.dtype() != DType::F32 {
+                    return Err(bad(
+                        path,
+                        format!("`{SALIENCY_TENSOR}` must be float32 [{h}, {w}], got {:?} {:?}", s.dtype(), s.dims()),
+                    ));
+                }
+                Some(s.flatten_all()?.to_vec1::<f32>()?)
+            }
+        };
+        let map = Self { dim, h, w, features, saliency };
+        map.validate(path)?;
+        Ok(map)
+    }
+
+    /// The safetensors bytes of this map (what [`FeatureMap::read`] reads back).
+    ///
+    /// # Errors
+    /// Tensor or serialisation errors.
+    pub fn to_bytes(&self) -> Result<Vec<u8>> {
+        let mut t = HashMap::new();
+        t.insert(FEATURES_TENSOR.to_string(), Tensor::from_vec(self.features.clone(), (self.dim, self.h, self.w), &Device::Cpu)?);
+        if let Some(s) = &self.saliency {
+            t.insert(SALIENCY_TENSOR.to_string(), Tensor::from_vec(s.clone(), (self.h, self.w), &Device::Cpu)?);
+        }
+        let views: Vec<(String, Tensor)> = t.into_iter().collect();
+        safetensors::serialize(views.iter().map(|(k, v)| (k.as_str(), v)), None)
+            .map_err(|e| CoreError::Safetensors { what: "feature map".into(), source: e })
+    }
+
+    /// `[h · w · D]` the descriptors cell-major, each divided by its L2 norm (DINO keys are
+    /// unit vectors already; other sources are brought to the same scale).
+    pub fn unit_cells(&self) -> Vec<f32> {
+        let (d, p) = (self.dim, self.h * self.w);
+        let mut out = vec![0f32; p * d];
+        for c in 0..p {
+            let norm = (0..d).map(|k| self.features[k * p + c].powi(2)).sum::<f32>().sqrt().max(1e-12);
+            for k in 0..d {
+                out[c * d + k] = self.features[k * p + c] / norm;
+            }
+        }
+        out
+    }
+
+    /// Samples cell-major descriptors `cells` (`[h·w·D]`) of this grid over an image of
+    /// `width × height` pixels at the centres of an `hw × hw` grid over `crop`: bilinear
+    /// between cell centres, `None` for grid cells whose centre lies outside the image.
+    pub fn sample_crop(&self, cells: &[f32], width: u32, height: u32, crop: &Crop, hw: usize) -> Vec<Option<Vec<f32>>> {
+        let d = self.dim;
+        let at = |i: usize, j: usize| &cells[(i * self.w + j) * d..(i * self.w + j + 1) * d];
+        (0..hw * hw)
+            .map(|c| {
+                let (gi, gj) = (c / hw, c % hw);
+                let (x, y) = crop.to_input((gj as f64 + 0.5) / hw as f64, (gi as f64 + 0.5) / hw as f64);
+                if x < 0.0 || y < 0.0 || x >= f64::from(width) || y >= f64::from(height) {
+                    return None;
+                }
+                let fx = (x * self.w as f64 / f64::from(width) - 0.5).clamp(0.0, (self.w - 1) as f64);
+                let fy = (y * self.h as f64 / f64::from(height) - 0.5).clamp(0.0, (self.h - 1) as f64);
+                let (j0, i0) = (fx.floor() as usize, fy.floor() as usize);
+                let (j1, i1) = ((j0 + 1).min(self.w - 1), (i0 + 1).min(self.h - 1));
+                let (tx, ty) = ((fx - j0 as f64) as f32, (fy - i0 as f64) as f32);
+                let mut v = vec![0f32; d];
+                for (k, o) in v.iter_mut().enumerate() {
+                    let top = at(i0, j0)[k] * (1.0 - tx) + at(i0, j1)[k] * tx;
+                    let bot = at(i1, j0)[k] * (1.0 - tx) + at(i1, j1)[k] * tx;
+                    *o = top * (1.0 - ty) + bot * ty;
+                }
+                Some(v)
+            })
+            .collect()
+    }
+}
+
+/// The feature file of image `name` in `dir`.
+pub fn feature_path(dir: &Path, name: &str) -> PathBuf {
+    dir.join(format!("{name}.safetensors"))
+}
+
+/// Reads the feature file of every name from `dir`.
+///
+/// # Errors
+/// [`CoreError::MissingFeatures`] for an image without a file; [`CoreError::FeatureFile`]
+/// for a bad one; maps of different descriptor dimensions.
+pub fn read_feature_dir(dir: &Path, names: &[String]) -> Result<Vec<FeatureMap>> {
+    let mut out: Vec<FeatureMap> = Vec::with_capacity(names.len());
+    for name in names {
+        let path = feature_path(dir, name);
+        if !path.is_file() {
+            return Err(CoreError::MissingFeatures { path, name: name.clone() });
+        }
+        let map = FeatureMap::read(&path)?;
+        if let Some(first) = out.first() {
+            if first.dim != map.dim {
+                return Err(bad(&path, format!("has D = {}, but {} has D = {}", map.dim, names[0], first.dim)));
+            }
+        }
+        out.push(map);
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn map() -> FeatureMap {
+        FeatureMap {
+            dim: 2,
+            h: 2,
+            w: 3,
+            features: vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0],
+            saliency: Some(vec![0.0, 0.5, 1.0, 0.2, 0.3, 0.4]),
+        }
+    }
+
+    #[test]
+    fn round_trips_and_rejects_bad_files() {
+        let dir = std::env::temp_dir().join(format!("artic3d-features-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = feature_path(&dir, "a");
+        std::fs::write(&p, map().to_bytes().unwrap()).unwrap();
+        assert_eq!(FeatureMap::read(&p).unwrap(), map());
+        let e = read_feature_dir(&dir, &["a".into(), "b".into()]).unwrap_err().to_string();
+        assert!(e.contains("b.safetensors"), "{e}");
+        // A wrong tensor name, a wrong rank and a NaN each name the file.
+        let write = |file: &str, tensor: &str, t: Tensor| {
+            let p = dir.join(format!("{file}.safetensors"));
+            std::fs::write(&p, safetensors::serialize([(tensor, &t)], None).unwrap()).unwrap();
+            FeatureMap::read(&p).unwrap_err().to_string()
+        };
+        let t3 = Tensor::zeros((2, 2, 2), DType::F32, &Device::Cpu).unwrap();
+        assert!(write("name", "feats", t3).contains("no tensor `features`"));
+        let e = write("rank", FEATURES_TENSOR, Tensor::zeros((4, 2), DType::F32, &Device::Cpu).unwrap());
+        assert!(e.contains("rank.safetensors") && e.contains("[D, h, w]"), "{e}");
+        let e = write("nan", FEATURES_TENSOR, Tensor::new(&[[[f32::NAN]]], &Device::Cpu).unwrap());
+        assert!(e.contains("nan.safetensors") && e.contains("non-finite"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn samples_cells_under_a_crop() {
+        let m = map();
+        let cells = m.features.chunks(6).fold(vec![Vec::new(); 6], |mut acc, ch| {
+            for (c, v) in ch.iter().enumerate() {
+                acc[c].push(*v);
+            }
+            acc
+        });
+        let cells: Vec<f32> = cells.concat();
+        // The whole 30×20 image as the crop's top-left part: cell centres coincide.
+        let crop = Crop { x0: 0.0, y0: 0.0, side: 30.0, width: 30, height: 20 };
+        let s = m.sample_crop(&cells, 30, 20, &crop, 3);
+        assert_eq!(s[0].as_deref(), Some(&[1.0, 0.0][..]));
+        assert_eq!(s[2].as_deref(), Some(&[3.0, 0.0][..]));
+        assert!(s[6].is_none(), "row 2 lies below the image");
+        let u = m.unit_cells();
+        assert!((u[0] - 1.0).abs() < 1e-6 && (u[11] - 1.0 / 37f32.sqrt()).abs() < 1e-6);
+    }
+}

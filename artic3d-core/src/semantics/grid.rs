@@ -1,0 +1,102 @@
+//! The collection's descriptors on each crop's `hw × hw` grid: resampled like the masks,
+//! reduced by PCA (spec §2.8) and clustered into parts (spec §2.7).
+
+use artic3d_diffusion::{KMeans, Pca};
+
+use crate::data::{Crop, ImageSet};
+use crate::error::Result;
+use crate::losses::FeatureGrid;
+use crate::semantics::config::SemanticsConfig;
+
+/// Fills `grid` (which holds the low-resolution masks) with the descriptors of `inputs`
+/// under `crops`: every cell takes the bilinear descriptor at its centre (unit-normalised;
+/// cells off the photo get zeros and count as background), PCA to `cfg.dim` over the
+/// collection's foreground cells when the descriptors have more dimensions (projected
+/// without centring, as the reference), k-means part clusters over the same cells, their
+/// label per cell and their centre per image.
+///
+/// # Errors
+/// Tensor errors of the PCA.
+pub fn fill_semantic_grid(grid: &mut FeatureGrid, inputs: &ImageSet, crops: &[Crop], cfg: &SemanticsConfig) -> Result<()> {
+    let Some(maps) = inputs.features() else { return Ok(()) };
+    let hw = grid.hw;
+    let raw_dim = maps.first().map_or(0, |m| m.dim);
+    let sampled: Vec<Vec<Option<Vec<f32>>>> = maps
+        .iter()
+        .zip(inputs.iter())
+        .zip(crops)
+        .map(|((m, img), crop)| m.sample_crop(&m.unit_cells(), img.width, img.height, crop, hw))
+        .collect();
+    // Cells off the photo are unknown: background for the losses.
+    for (mask, cells) in grid.masks.iter_mut().zip(&sampled) {
+        for (mv, c) in mask.iter_mut().zip(cells) {
+            if c.is_none() {
+                *mv = 0.0;
+            }
+        }
+    }
+    let fg_points = |cells: &[Vec<Option<Vec<f32>>>], masks: &[Vec<f32>]| -> Vec<f32> {
+        cells
+            .iter()
+            .zip(masks)
+            .flat_map(|(c, m)| c.iter().zip(m).filter(|(_, m)| **m > 0.0).filter_map(|(c, _)| c.clone()))
+            .flatten()
+            .collect()
+    };
+    let pca = if raw_dim > cfg.dim && cfg.dim > 0 {
+        Some(Pca::fit(&fg_points(&sampled, &grid.masks), raw_dim, cfg.dim)?)
+    } else {
+        None
+    };
+    let dim = pca.as_ref().map_or(raw_dim, Pca::len);
+    grid.dim = dim;
+    grid.features = sampled
+        .iter()
+        .map(|cells| {
+            cells
+                .iter()
+                .flat_map(|c| match (c, &pca) {
+                    (Some(v), Some(p)) => p.project(v),
+                    (Some(v), None) => v.clone(),
+                    (None, _) => vec![0.0; dim],
+                })
+                .collect()
+        })
+        .collect();
+    // Part clusters over the foreground cells (in the reduced space: the top components
+    // carry the cluster structure, at a fraction of the cost).
+    let points: Vec<f32> = grid
+        .features
+        .iter()
+        .zip(&grid.masks)
+        .flat_map(|(f, m)| f.chunks(dim).zip(m).filter(|(_, m)| **m > 0.0).flat_map(|(c, _)| c.iter().copied()))
+        .collect();
+    let km = KMeans::fit(&points, dim, &cfg.clusters);
+    let k = km.k();
+    grid.centroids = km.centroids.clone();
+    grid.labels = grid
+        .features
+        .iter()
+        .zip(&grid.masks)
+        .map(|(f, m)| f.chunks(dim).zip(m).map(|(c, &m)| if m > 0.0 { km.assign(c).0 as u8 + 1 } else { 0 }).collect())
+        .collect();
+    grid.centres = grid
+        .labels
+        .iter()
+        .map(|labels| {
+            let mut sum = vec![[0f64; 3]; k];
+            for (p, &l) in labels.iter().enumerate() {
+                if l > 0 {
+                    let s = &mut sum[l as usize - 1];
+                    s[0] += ((p % hw) as f64 + 0.5) / hw as f64;
+                    s[1] += ((p / hw) as f64 + 0.5) / hw as f64;
+                    s[2] += 1.0;
+                }
+            }
+            sum.iter()
+                .map(|s| if s[2] > 0.0 { [(s[0] / s[2]) as f32, (s[1] / s[2]) as f32, 1.0] } else { [0.0; 3] })
+                .collect()
+        })
+        .collect();
+    Ok(())
+}

@@ -1,0 +1,43 @@
+//! Foreground masks from descriptors, for collections given without masks (spec §2.6):
+//! co-segmentation over the whole collection on the feature cells, then the edge-aware
+//! refinement at the photo's resolution.
+
+use artic3d_diffusion::{CellFeatures, cosegment, refine_foreground};
+
+use crate::data::ImageSet;
+use crate::error::{CoreError, Result};
+use crate::semantics::config::SemanticsConfig;
+
+/// One mask per image of `inputs` (row-major, `{0, 1}`, at the photo's resolution).
+///
+/// # Errors
+/// [`CoreError::Input`] when the set has no features, or an image whose estimate is empty
+/// (nothing stands out from the collection's background).
+pub fn estimate_masks(inputs: &ImageSet, cfg: &SemanticsConfig) -> Result<Vec<Vec<f32>>> {
+    let maps = inputs
+        .features()
+        .ok_or_else(|| CoreError::Input("masks cannot be estimated without features (give --features or --dino)".into()))?;
+    let cells: Vec<Vec<f32>> = maps.iter().map(|m| m.unit_cells()).collect();
+    let views: Vec<CellFeatures<'_>> = maps
+        .iter()
+        .zip(&cells)
+        .map(|(m, c)| CellFeatures { h: m.h, w: m.w, dim: m.dim, cells: c, saliency: m.saliency.as_deref() })
+        .collect();
+    let (fg, _, _) = cosegment(&views, &cfg.coseg);
+    inputs
+        .iter()
+        .zip(maps)
+        .zip(&fg)
+        .map(|((img, m), f)| {
+            let (w, h) = (img.width as usize, img.height as usize);
+            let mask = refine_foreground(&f.score, m.h, m.w, &img.rgb, w, h, &cfg.refine);
+            if mask.iter().all(|&v| v <= 0.0) {
+                return Err(CoreError::Input(format!(
+                    "{}: co-segmentation found no foreground (give a mask for this image)",
+                    img.name
+                )));
+            }
+            Ok(mask)
+        })
+        .collect()
+}

@@ -1,0 +1,65 @@
+//! `artic3d standin-features`: DINO-like stand-in descriptors for a rendered set whose
+//! face-id maps are known (the Fox development set's layout), to exercise and measure the
+//! feature path without DINO weights.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use artic3d_core::{StandinConfig, StandinEmbedding, feature_path, list_images};
+use clap::Args;
+
+#[derive(Debug, Args)]
+pub struct StandinArgs {
+    /// A rendered set: `images/NNNN.png`, `aux/NNNN_faceid.png` (uint16, 0 = background,
+    /// else face + 1) and `rest_mesh.json` (`vertices`, `faces`).
+    #[arg(long)]
+    set: PathBuf,
+    /// Output feature folder (`NNNN.safetensors`).
+    #[arg(long)]
+    out: PathBuf,
+    /// Cells per side.
+    #[arg(long, default_value_t = 64)]
+    grid: usize,
+    /// Descriptor dimension.
+    #[arg(long, default_value_t = 64)]
+    dim: usize,
+    /// Noise per cell, relative to a descriptor's norm.
+    #[arg(long, default_value_t = 0.3)]
+    noise: f32,
+    /// Seed of the embedding and the noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+pub fn run(a: StandinArgs) -> anyhow::Result<()> {
+    if a.grid == 0 || a.dim == 0 {
+        bail!("--grid and --dim must be at least 1");
+    }
+    let mesh_path = a.set.join("rest_mesh.json");
+    let mesh: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&mesh_path).with_context(|| format!("reading {}", mesh_path.display()))?,
+    )
+    .with_context(|| format!("parsing {}", mesh_path.display()))?;
+    let verts: Vec<[f32; 3]> = serde_json::from_value(mesh["vertices"].clone())
+        .with_context(|| format!("{}: `vertices` must be [[x, y, z], …]", mesh_path.display()))?;
+    let faces: Vec<[u32; 3]> = serde_json::from_value(mesh["faces"].clone())
+        .with_context(|| format!("{}: `faces` must be [[a, b, c], …]", mesh_path.display()))?;
+    let cfg = StandinConfig { grid: a.grid, dim: a.dim, noise: a.noise, seed: a.seed, ..Default::default() };
+    let embedding = StandinEmbedding::new(&verts, &faces, &cfg);
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let images = list_images(&a.set.join("images"))?;
+    for (k, (name, path)) in images.iter().enumerate() {
+        let rgb = image::open(path).with_context(|| format!("reading {}", path.display()))?.to_rgb8();
+        let ids_path = a.set.join("aux").join(format!("{name}_faceid.png"));
+        let ids = image::open(&ids_path).with_context(|| format!("reading {}", ids_path.display()))?.to_luma16();
+        if ids.dimensions() != rgb.dimensions() {
+            bail!("{}: face ids are {:?}, the image {:?}", ids_path.display(), ids.dimensions(), rgb.dimensions());
+        }
+        let (w, h) = rgb.dimensions();
+        let rgbf: Vec<f32> = rgb.as_raw().iter().map(|&c| f32::from(c) / 255.0).collect();
+        let map = embedding.image(&rgbf, ids.as_raw(), w as usize, h as usize, k as u64 + 1);
+        artic3d::run_folder::write_atomic(&feature_path(&a.out, name), &map.to_bytes()?)?;
+    }
+    println!("wrote {} stand-in feature files ({}×{} cells, D = {}) to {}", images.len(), a.grid, a.grid, a.dim, a.out.display());
+    Ok(())
+}
