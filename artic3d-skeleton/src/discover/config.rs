@@ -33,6 +33,28 @@ pub struct DiscoveryConfig {
     /// Leaves closer to their parent than this fraction of the mask side are pruned as spurs
     /// (an addition: toes and contour bumps otherwise become bones).
     pub min_leaf_fraction: f64,
+    /// Prune leaf branches that are not limbs (an addition for masks from real photos, whose
+    /// ragged outlines grow a spur at every bump): a leaf branch of length `L` (branch point
+    /// to leaf) from a body of thickness `R` (the largest inscribed radius at its branch point
+    /// or along it) is kept when `L ≥ limb_keep_length · R`, pruned when
+    /// `L < limb_min_length · R`, and in between kept only when it ends low (a leg) or at an
+    /// end of the body's main axis (head, tail) — with part clusters, only when it crosses
+    /// into another cluster than the body's at its branch point. Pruning repeats, and a
+    /// junction left with a single child is contracted.
+    pub limb_pruning: bool,
+    /// Leaf branches shorter than this × the body's thickness are bumps (see `limb_pruning`).
+    pub limb_min_length: f64,
+    /// Leaf branches at least this × the body's thickness are limbs whatever their direction
+    /// (a raised tail, a long neck; see `limb_pruning`).
+    pub limb_keep_length: f64,
+    /// A leaf branch "ends low" (a leg) when it points within this angle (degrees) of
+    /// straight down in the image from its branch point.
+    pub limb_low_angle_deg: f64,
+    /// A leaf "ends at the body's end" when it is the extreme leaf along the body's main axis
+    /// on either side, or lies within this fraction of the mask's extent along the axis from
+    /// either end. The main axis is the principal direction of the body's thick part (pixels
+    /// at least half as deep as the deepest).
+    pub limb_end_fraction: f64,
     /// Add a joint in the middle of every long leaf bone (an addition; the reference has only
     /// junctions and endpoints, so legs cannot bend).
     pub split_leaf_bones: bool,
@@ -53,6 +75,11 @@ impl Default for DiscoveryConfig {
             pair_max_angle_deg: 45.0,
             pair_parent_distance: 1.5,
             min_leaf_fraction: 0.04,
+            limb_pruning: true,
+            limb_min_length: 1.5,
+            limb_keep_length: 3.0,
+            limb_low_angle_deg: 60.0,
+            limb_end_fraction: 0.06,
             split_leaf_bones: true,
             split_min_length: 2.0,
             min_area: 64,

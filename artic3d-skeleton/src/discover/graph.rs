@@ -9,6 +9,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::discover::config::DiscoveryConfig;
 use crate::discover::edt::distance_transform;
+use crate::discover::keytree::{
+    Geometry, Node, alive_leaves, branch, contract_pass_throughs, has_alive_child, merge_junctions, prune_short,
+};
+use crate::discover::prune::{BodyAxis, Branch, non_limbs};
 use crate::discover::thin::thin;
 
 /// What a 2D joint is on the pixel skeleton.
@@ -73,29 +77,34 @@ impl Skeleton2d {
 /// BFS neighbour order of the reference.
 const ORDER: [(i64, i64); 8] = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, -1), (-1, 1), (1, -1)];
 
-struct Node {
-    pixel: usize,
-    kind: JointKind,
-    parent: Option<usize>,
-    alive: bool,
-    /// Absorbed into another junction (as opposed to pruned).
-    merged: bool,
-}
-
-/// Whether each node is the parent of a surviving node.
-fn has_alive_child(nodes: &[Node]) -> Vec<bool> {
-    let mut h = vec![false; nodes.len()];
-    for p in nodes.iter().filter(|n| n.alive).filter_map(|n| n.parent) {
-        h[p] = true;
-    }
-    h
-}
-
 /// Computes the 2D skeleton of a foreground mask.
 ///
 /// # Errors
 /// A message when the mask is too small or too thin to have a skeleton with a bone.
 pub fn skeleton_2d(fg: &[bool], width: usize, height: usize, cfg: &DiscoveryConfig) -> Result<Skeleton2d, String> {
+    skeleton_2d_with_clusters(fg, None, width, height, cfg)
+}
+
+/// [`skeleton_2d`] with the mask's part-cluster labels (cluster + 1 per pixel, 0 outside),
+/// which help tell limbs from contour bumps (see [`DiscoveryConfig::limb_pruning`]); labels
+/// with a single cluster carry no information and are ignored.
+///
+/// # Errors
+/// As [`skeleton_2d`], and a message when `labels` does not have one entry per pixel.
+pub fn skeleton_2d_with_clusters(
+    fg: &[bool],
+    labels: Option<&[u8]>,
+    width: usize,
+    height: usize,
+    cfg: &DiscoveryConfig,
+) -> Result<Skeleton2d, String> {
+    if fg.len() != width * height || labels.is_some_and(|l| l.len() != width * height) {
+        return Err(format!("the mask or its labels do not have {width} × {height} pixels"));
+    }
+    let labels = labels.filter(|l| {
+        let mut inside = l.iter().zip(fg).filter(|(_, f)| **f).map(|(k, _)| *k);
+        inside.next().is_some_and(|k0| inside.any(|k| k != k0))
+    });
     let dist = distance_transform(fg, width, height);
     let sk = thin(fg, width, height);
     let pixels: Vec<usize> = (0..sk.len()).filter(|&i| sk[i]).collect();
@@ -172,91 +181,33 @@ pub fn skeleton_2d(fg: &[bool], width: usize, height: usize, cfg: &DiscoveryConf
         }
         nodes[n].parent = Some(node_of[p]);
     }
-    let dist2 = |a: usize, b: usize| {
-        let (ax, ay, bx, by) = ((a % width) as f64, (a / width) as f64, (b % width) as f64, (b / width) as f64);
-        (ax - bx).powi(2) + (ay - by).powi(2)
-    };
+    let geometry = Geometry { dist: &dist, width };
 
     // Merge junctions adjacent in the key tree and closer than `junction_merge · r` of the
-    // wider one (edge contraction keeps it a tree; the root is never absorbed).
+    // wider one; prune leaves inside another junction's disc, spurs shorter than
+    // `min_leaf_fraction` of the mask side, and leaf branches that are not limbs
+    // (`prune::non_limbs`); contract junctions left with a single child (pass-throughs).
+    // Repeat until nothing changes: each step can enable the others.
     let mut by_width: Vec<usize> = (0..nodes.len()).filter(|&n| nodes[n].kind != JointKind::Endpoint).collect();
     by_width.sort_by(|&a, &b| r(nodes[b].pixel).total_cmp(&r(nodes[a].pixel)));
-    let mut changed = true;
-    while changed {
-        changed = false;
-        for &keep in &by_width {
-            if !nodes[keep].alive {
-                continue;
-            }
-            let radius = cfg.junction_merge * r(nodes[keep].pixel);
-            let near = |other: usize, nodes: &[Node]| {
-                other != keep
-                    && other != 0
-                    && nodes[other].alive
-                    && nodes[other].kind == JointKind::Junction
-                    && dist2(nodes[keep].pixel, nodes[other].pixel) < radius * radius
-            };
-            // A child or sibling junction nearby: its children become ours.
-            let parent = nodes[keep].parent;
-            let absorb = (0..nodes.len()).find(|&c| {
-                (nodes[c].parent == Some(keep) || (parent.is_some() && nodes[c].parent == parent)) && near(c, &nodes)
-            });
-            if let Some(c) = absorb {
-                for n in nodes.iter_mut() {
-                    if n.parent == Some(c) {
-                        n.parent = Some(keep);
-                    }
-                }
-                nodes[c].alive = false;
-                nodes[c].merged = true;
-                changed = true;
-                continue;
-            }
-            // The parent junction nearby: we take its place.
-            if let Some(p) = nodes[keep].parent
-                && near(p, &nodes)
-            {
-                let grand = nodes[p].parent;
-                for n in nodes.iter_mut() {
-                    if n.parent == Some(p) {
-                        n.parent = Some(keep);
-                    }
-                }
-                nodes[keep].parent = grand;
-                nodes[p].alive = false;
-                nodes[p].merged = true;
-                changed = true;
-            }
-        }
-    }
-
-    // Prune leaves inside the disc (`endpoint_prune · r`) of any other junction or the root,
-    // and spurs shorter than `min_leaf_fraction` of the mask side; repeat, as a pruned
-    // endpoint can leave its junction a short leaf.
+    let axis = BodyAxis::of(fg, &dist, width);
     loop {
-        let has_child = has_alive_child(&nodes);
-        let centres: Vec<usize> =
-            (0..nodes.len()).filter(|&n| nodes[n].alive && nodes[n].kind != JointKind::Endpoint).collect();
-        let prune: Vec<usize> = (1..nodes.len())
-            .filter(|&n| nodes[n].alive && !has_child[n])
-            .filter(|&n| {
-                let spur = cfg.min_leaf_fraction * width.max(height) as f64;
-                let parent = nodes[n].parent.unwrap_or(0);
-                dist2(nodes[parent].pixel, nodes[n].pixel) < spur * spur
-                    || centres.iter().any(|&c| {
-                        let rr = cfg.endpoint_prune * r(nodes[c].pixel);
-                        c != n && dist2(nodes[c].pixel, nodes[n].pixel) < rr * rr
-                    })
-            })
-            .collect();
-        if prune.is_empty() {
+        let mut changed = merge_junctions(&mut nodes, &by_width, &geometry, cfg);
+        changed |= prune_short(&mut nodes, &geometry, width.max(height), cfg);
+        if cfg.limb_pruning {
+            let leaves = alive_leaves(&nodes);
+            let branches: Vec<Branch> =
+                leaves.iter().map(|&n| branch(&nodes, n, &node_of, &bfs_parent, root)).collect();
+            for k in non_limbs(&branches, &dist, width, axis, labels, cfg) {
+                nodes[leaves[k]].alive = false;
+                changed = true;
+            }
+            changed |= contract_pass_throughs(&mut nodes);
+        }
+        if !changed {
             break;
         }
-        for n in prune {
-            nodes[n].alive = false;
-        }
     }
-
     // Mid-joints on long leaf bones (an addition: legs get a knee, tails and necks a bend).
     if cfg.split_leaf_bones {
         let has_child = has_alive_child(&nodes);
@@ -272,7 +223,7 @@ pub fn skeleton_2d(fg: &[bool], width: usize, height: usize, cfg: &DiscoveryConf
                 path.push(p);
                 p = bfs_parent[p];
             }
-            let length = dist2(nodes[leaf].pixel, nodes[parent].pixel).sqrt();
+            let length = geometry.dist2(nodes[leaf].pixel, nodes[parent].pixel).sqrt();
             if path.len() >= 4 && length >= cfg.split_min_length * r(nodes[parent].pixel).max(1.0) {
                 let mid = path[path.len() / 2];
                 let m = nodes.len();

@@ -6,6 +6,8 @@
 //!   point or at two within `pair_parent_distance` inscribed radii (the far and near legs of
 //!   a side view rarely branch off the pixel skeleton at the same pixel); the pair then hangs
 //!   from the branch point nearer the root;
+//! - with part clusters, limbs of one cluster from two branch points that close also pair
+//!   when no pair shares a branch point (the reference's first same-parent pair still wins);
 //! - the side-view swap is decided by the reference's own azimuth (|azimuth| < 45°), not by a
 //!   hard-coded rank < 5.
 
@@ -238,18 +240,20 @@ fn find_pair(joints: &[J], bones: &[B], clusters: bool, cfg: &DiscoveryConfig) -
             if s1.contains(&i2) || s1.contains(&p2) || s2.contains(&i1) || s2.contains(&p1) {
                 continue;
             }
+            // One branch point, or two close ones (the far and near legs of a side view).
+            let reach = cfg.pair_parent_distance * joints[p1].radius.max(joints[p2].radius).max(1.0);
+            let gap = (joints[p1].px[0] - joints[p2].px[0]).hypot(joints[p1].px[1] - joints[p2].px[1]);
+            if p1 != p2 && gap > reach {
+                continue;
+            }
             if clusters {
-                // The reference's rule: a shared parent and a shared cluster.
-                if p1 != p2 || bones[i1].cluster != bones[i2].cluster {
+                // The reference's rule: a shared cluster (and a shared parent, preferred below).
+                if bones[i1].cluster != bones[i2].cluster {
                     continue;
                 }
-            } else {
-                // Legs: both limbs point down, from one branch point or from two close ones.
-                let reach = cfg.pair_parent_distance * joints[p1].radius.max(joints[p2].radius).max(1.0);
-                let gap = (joints[p1].px[0] - joints[p2].px[0]).hypot(joints[p1].px[1] - joints[p2].px[1]);
-                if !(is_down(i1) && is_down(i2)) || (p1 != p2 && gap > reach) {
-                    continue;
-                }
+            } else if !(is_down(i1) && is_down(i2)) {
+                // Legs: both limbs point down.
+                continue;
             }
             // The reference compares squared bone lengths; without clusters, whole limbs.
             let ratio = if clusters {
@@ -270,9 +274,9 @@ fn find_pair(joints: &[J], bones: &[B], clusters: bool, cfg: &DiscoveryConfig) -
             if best.as_ref().is_none_or(|(b, _)| cost.0 < b.0 || (cost.0 == b.0 && cost.1 < b.1)) {
                 best = Some((cost, (i1, i2)));
             }
-            if clusters {
+            if clusters && p1 == p2 {
                 // The reference takes the first pair it finds.
-                return best.map(|(_, p)| p);
+                return Some((i1, i2));
             }
         }
     }

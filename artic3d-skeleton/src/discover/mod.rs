@@ -20,15 +20,17 @@
 pub mod config;
 pub mod edt;
 pub mod graph;
+mod keytree;
 pub mod layout;
 pub mod lift;
 pub mod mask;
 pub mod overlay;
+mod prune;
 pub mod thin;
 
 pub use config::DiscoveryConfig;
 pub use edt::distance_transform;
-pub use graph::{Joint2d, JointKind, Skeleton2d, skeleton_2d};
+pub use graph::{Joint2d, JointKind, Skeleton2d, skeleton_2d, skeleton_2d_with_clusters};
 pub use layout::ImageLayout;
 pub use mask::LabelMask;
 pub use overlay::{PART_PALETTE, overlay_rgb};
@@ -117,7 +119,7 @@ pub fn discover(
         if let Some(reason) = unusable(&masks[i], lay.layouts[i].area, cfg) {
             return Err(SkeletonError::Discovery { image: m.name.clone(), reason });
         }
-        skeleton_2d(&m.foreground(), m.width, m.height, cfg)
+        skeleton_2d_with_clusters(&m.foreground(), clusters.then_some(m.labels.as_slice()), m.width, m.height, cfg)
             .map_err(|reason| SkeletonError::Discovery { image: m.name.clone(), reason })
     };
     let (reference, sk2d) = match reference {
