@@ -9,7 +9,7 @@
 mod ragged;
 
 use artic3d_skeleton::discover::{DiscoveryConfig, LabelMask, discover};
-use ragged::degrade::{Binary, Degradation, degrade};
+use ragged::degrade::{Binary, Degradation, Tail, degrade};
 use ragged::shape::{Shape, shape};
 use ragged::{crop, synth};
 
@@ -60,7 +60,7 @@ fn drawn_fox_survives_ragged_masks() {
 }
 
 /// The Fox dev set's masks (255 = fox) and each image's tail (base, tip) when both are visible.
-fn fox_dev_masks(set: &std::path::Path) -> Vec<(String, Binary, Option<((f64, f64), (f64, f64))>)> {
+fn fox_dev_masks(set: &std::path::Path) -> Vec<(String, Binary, Option<Tail>)> {
     let gt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(set.join("gt.json")).unwrap()).unwrap();
     let names: Vec<String> =
         gt["keypoint_names"].as_array().unwrap().iter().map(|n| n.as_str().unwrap().into()).collect();

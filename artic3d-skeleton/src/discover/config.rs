@@ -33,6 +33,10 @@ pub struct DiscoveryConfig {
     /// Leaves closer to their parent than this fraction of the mask side are pruned as spurs
     /// (an addition: toes and contour bumps otherwise become bones).
     pub min_leaf_fraction: f64,
+    /// Holes of the mask (background components not touching the border) smaller than this
+    /// fraction of the mask's area are filled before thinning (an addition: a segmenter's
+    /// pinholes otherwise make loops in the skeleton). 0 keeps every hole.
+    pub max_hole_fraction: f64,
     /// Prune leaf branches that are not limbs (an addition for masks from real photos, whose
     /// ragged outlines grow a spur at every bump): a leaf branch of length `L` (branch point
     /// to leaf) from a body of thickness `R` (the largest inscribed radius at its branch point
@@ -75,6 +79,7 @@ impl Default for DiscoveryConfig {
             pair_max_angle_deg: 45.0,
             pair_parent_distance: 1.5,
             min_leaf_fraction: 0.04,
+            max_hole_fraction: 0.01,
             limb_pruning: true,
             limb_min_length: 1.5,
             limb_keep_length: 3.0,

@@ -20,6 +20,7 @@
 pub mod config;
 pub mod edt;
 pub mod graph;
+pub mod holes;
 mod keytree;
 pub mod layout;
 pub mod lift;
@@ -31,6 +32,7 @@ pub mod thin;
 pub use config::DiscoveryConfig;
 pub use edt::distance_transform;
 pub use graph::{Joint2d, JointKind, Skeleton2d, skeleton_2d, skeleton_2d_with_clusters};
+pub use holes::fill_small_holes;
 pub use layout::ImageLayout;
 pub use mask::LabelMask;
 pub use overlay::{PART_PALETTE, overlay_rgb};
@@ -119,8 +121,15 @@ pub fn discover(
         if let Some(reason) = unusable(&masks[i], lay.layouts[i].area, cfg) {
             return Err(SkeletonError::Discovery { image: m.name.clone(), reason });
         }
-        skeleton_2d_with_clusters(&m.foreground(), clusters.then_some(m.labels.as_slice()), m.width, m.height, cfg)
-            .map_err(|reason| SkeletonError::Discovery { image: m.name.clone(), reason })
+        let filled = fill_small_holes(m, (cfg.max_hole_fraction * lay.layouts[i].area as f64) as usize);
+        skeleton_2d_with_clusters(
+            &filled.foreground(),
+            clusters.then_some(filled.labels.as_slice()),
+            m.width,
+            m.height,
+            cfg,
+        )
+        .map_err(|reason| SkeletonError::Discovery { image: m.name.clone(), reason })
     };
     let (reference, sk2d) = match reference {
         Some(name) => {

@@ -18,6 +18,9 @@ pub struct Binary {
     pub fg: Vec<bool>,
 }
 
+/// A tail as (base, tip) pixel positions.
+pub type Tail = ((f64, f64), (f64, f64));
+
 /// How a mask is degraded.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Degradation {
@@ -61,7 +64,7 @@ impl Degradation {
 
 /// Applies `what` to a mask whose tail runs from `tail.0` (base) to `tail.1` (tip), in
 /// pixels; `None` when the tail is not known (the tail is then left alone).
-pub fn degrade(m: &Binary, what: Degradation, tail: Option<((f64, f64), (f64, f64))>, seed: u64) -> Binary {
+pub fn degrade(m: &Binary, what: Degradation, tail: Option<Tail>, seed: u64) -> Binary {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut m = m.clone();
     let all = what == Degradation::Combined;

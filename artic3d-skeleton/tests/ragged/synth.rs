@@ -4,7 +4,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::degrade::Binary;
+use super::degrade::{Binary, Tail};
 
 /// One drawn part: a capsule (segment with radius) or an axis-aligned ellipse.
 #[derive(Clone, Copy, Debug)]
@@ -27,19 +27,16 @@ impl Part {
     }
 }
 
-/// A drawn fox: its mask, part labels (cluster + 1 of the nearest part), and tail (base, tip).
+/// A drawn fox: its mask and tail (base, tip); [`relabel`] gives its part labels.
 pub struct Fox {
     /// The mask.
     pub mask: Binary,
-    /// Per-pixel label of the nearest part: 1 body, 2 head, 3 front legs, 4 hind legs, 5 tail
-    /// (0 outside).
-    pub labels: Vec<u8>,
     /// Tail base and tip.
-    pub tail: ((f64, f64), (f64, f64)),
+    pub tail: Tail,
 }
 
 /// The labelled parts of variant `v` (positions jittered by a few pixels).
-fn parts(v: u64) -> (Vec<(u8, Part)>, ((f64, f64), (f64, f64))) {
+fn parts(v: u64) -> (Vec<(u8, Part)>, Tail) {
     let mut rng = ChaCha8Rng::seed_from_u64(1000 + v);
     let mut j = |s: f64| rng.random_range(-s..s);
     let (fx, hx, legs) = (190.0 + j(5.0), 315.0 + j(5.0), 90.0 + j(6.0));
@@ -70,21 +67,16 @@ pub fn fox(v: u64) -> Fox {
     let (w, h) = (512, 512);
     let (parts, tail) = parts(v);
     let mut fg = vec![false; w * h];
-    let mut labels = vec![0u8; w * h];
     for i in 0..w * h {
         let (x, y) = ((i % w) as f64, (i / w) as f64);
-        let (label, d) =
-            parts.iter().map(|(l, p)| (*l, p.sd(x, y))).min_by(|a, b| a.1.total_cmp(&b.1)).unwrap_or((0, 1.0));
-        if d < 0.0 {
-            fg[i] = true;
-            labels[i] = label;
-        }
+        fg[i] = parts.iter().any(|(_, p)| p.sd(x, y) < 0.0);
     }
-    Fox { mask: Binary { width: w, height: h, fg }, labels, tail }
+    Fox { mask: Binary { width: w, height: h, fg }, tail }
 }
 
-/// Labels for a degraded version of `fox`: every foreground pixel takes the label of the
-/// nearest part of the drawn fox.
+/// Part labels (cluster + 1) for a possibly degraded mask of variant `fox_variant`: every
+/// foreground pixel takes the label of the nearest drawn part (1 body, 2 head, 3 front legs,
+/// 4 hind legs, 5 tail); 0 outside.
 pub fn relabel(fox_variant: u64, m: &Binary) -> Vec<u8> {
     let (parts, _) = parts(fox_variant);
     (0..m.fg.len())
