@@ -275,6 +275,7 @@ impl OptimizerBuilder {
                     self.reference.as_deref(),
                     config.crop_margin,
                     &discovery_config,
+                    &config.semantics,
                 )?;
                 let mut s = d.skeleton.clone();
                 s.azimuth.clear();

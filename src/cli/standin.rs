@@ -5,13 +5,14 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, bail};
-use artic3d_core::{StandinConfig, StandinEmbedding, feature_path, list_images};
+use artic3d_core::{IMAGE_EXTENSIONS, StandinConfig, StandinEmbedding, feature_path, find_named, list_images, read_mask};
 use clap::Args;
 
 #[derive(Debug, Args)]
 pub struct StandinArgs {
     /// A rendered set: `images/NNNN.png`, `aux/NNNN_faceid.png` (uint16, 0 = background,
-    /// else face + 1) and `rest_mesh.json` (`vertices`, `faces`).
+    /// else face + 1) and `rest_mesh.json` (`vertices`, `faces`); `masks/NNNN.png`, when
+    /// present, marks the visible animal (occluded pixels get background descriptors).
     #[arg(long)]
     set: PathBuf,
     /// Output feature folder (`NNNN.safetensors`).
@@ -56,8 +57,18 @@ pub fn run(a: StandinArgs) -> anyhow::Result<()> {
             bail!("{}: face ids are {:?}, the image {:?}", ids_path.display(), ids.dimensions(), rgb.dimensions());
         }
         let (w, h) = rgb.dimensions();
+        // The face ids ignore occluders; where the set has a visible-fox mask, occluded
+        // pixels show the occluder, so they get background descriptors.
+        let mut ids = ids.into_raw();
+        if let Some(mpath) = find_named(&a.set.join("masks"), name, &IMAGE_EXTENSIONS) {
+            let (mw, mh, mask) = read_mask(&mpath)?;
+            if (mw, mh) != (w, h) {
+                bail!("{}: mask is {mw}×{mh}, the image {w}×{h}", mpath.display());
+            }
+            ids.iter_mut().zip(&mask).for_each(|(id, &m)| if m <= 0.0 { *id = 0 });
+        }
         let rgbf: Vec<f32> = rgb.as_raw().iter().map(|&c| f32::from(c) / 255.0).collect();
-        let map = embedding.image(&rgbf, ids.as_raw(), w as usize, h as usize, k as u64 + 1);
+        let map = embedding.image(&rgbf, &ids, w as usize, h as usize, k as u64 + 1);
         artic3d::run_folder::write_atomic(&feature_path(&a.out, name), &map.to_bytes()?)?;
     }
     println!("wrote {} stand-in feature files ({}×{} cells, D = {}) to {}", images.len(), a.grid, a.grid, a.dim, a.out.display());

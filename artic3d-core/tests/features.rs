@@ -1,0 +1,80 @@
+//! The feature path on the Fox development set with stand-in descriptors: masks by
+//! co-segmentation match the ground truth, and the PCA features and part clusters fill the
+//! crop grids consistently.
+
+use artic3d_core::{
+    ImageSet, Observations, SemanticsConfig, StandinConfig, StandinEmbedding, estimate_masks, find_named, list_images,
+    mask_iou, read_mask,
+};
+use artic3d_testkit::fox_dev_set;
+
+/// The first `n` images of a dev set with stand-in features (masks as given, or none).
+fn standin_set(set: &std::path::Path, n: usize, with_masks: bool) -> ImageSet {
+    let mesh: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(set.join("rest_mesh.json")).unwrap()).unwrap();
+    let verts: Vec<[f32; 3]> = serde_json::from_value(mesh["vertices"].clone()).unwrap();
+    let faces: Vec<[u32; 3]> = serde_json::from_value(mesh["faces"].clone()).unwrap();
+    let emb = StandinEmbedding::new(&verts, &faces, &StandinConfig::default());
+    let all = ImageSet::read_with(&set.join("images"), with_masks.then(|| set.join("masks")).as_deref()).unwrap();
+    let names: Vec<String> = all.names().into_iter().take(n).collect();
+    let images: Vec<_> = names.iter().map(|nm| all.get(nm).unwrap().clone()).collect();
+    let maps = images
+        .iter()
+        .enumerate()
+        .map(|(k, img)| {
+            let ids = image::open(set.join("aux").join(format!("{}_faceid.png", img.name))).unwrap().to_luma16();
+            emb.image(&img.rgb, ids.as_raw(), img.width as usize, img.height as usize, k as u64 + 1)
+        })
+        .collect();
+    ImageSet::new(images).unwrap().with_features(maps).unwrap()
+}
+
+#[test]
+fn cosegmented_masks_match_the_ground_truth() {
+    let Some(set) = fox_dev_set("clean") else { return };
+    let inputs = standin_set(&set, 12, false);
+    assert!(!inputs.has_masks());
+    let masks = estimate_masks(&inputs, &SemanticsConfig::default()).unwrap();
+    let files = list_images(&set.join("masks")).unwrap();
+    let mut ious = Vec::new();
+    for (img, m) in inputs.iter().zip(&masks) {
+        let path = find_named(&set.join("masks"), &img.name, &["png"]).unwrap_or_else(|| files[&img.name].clone());
+        assert!(path.is_file());
+        let (_, _, gt) = read_mask(&path).unwrap();
+        ious.push(mask_iou(m, &gt));
+    }
+    let mean = ious.iter().sum::<f64>() / ious.len() as f64;
+    eprintln!("co-segmentation IoU per image {ious:.3?}, mean {mean:.4}");
+    assert!(mean > 0.9, "mean IoU {mean}");
+    assert!(ious.iter().all(|&i| i > 0.8), "{ious:?}");
+    // User masks override estimated ones; estimated ones fill the rest.
+    let with = inputs.with_masks(masks).unwrap();
+    assert!(with.has_masks());
+}
+
+#[test]
+fn clusters_and_pca_features_on_the_crop_grids() {
+    let Some(set) = fox_dev_set("clean") else { return };
+    let inputs = standin_set(&set, 8, true);
+    let obs =
+        Observations::with_semantics(&inputs, 128, 1.25, 64, &SemanticsConfig::default(), &candle_core::Device::Cpu)
+            .unwrap();
+    let g = &obs.grid;
+    assert_eq!(g.dim, 20, "64-d stand-ins are reduced to 20");
+    assert_eq!(g.clusters(), 8);
+    for (i, labels) in g.labels.iter().enumerate() {
+        // Every foreground cell has a cluster; background cells none.
+        for (p, &l) in labels.iter().enumerate() {
+            assert_eq!(l > 0, g.masks[i][p] > 0.0);
+        }
+        // Present clusters have centres inside the crop.
+        for c in &g.centres[i] {
+            if c[2] > 0.0 {
+                assert!((0.0..=1.0).contains(&c[0]) && (0.0..=1.0).contains(&c[1]));
+            }
+        }
+    }
+    // Most clusters appear in most images (parts, not image-specific blobs).
+    let present: usize = g.centres.iter().flatten().filter(|c| c[2] > 0.0).count();
+    assert!(present as f64 >= 0.7 * (8 * g.centres.len()) as f64, "{present} cluster appearances");
+}
