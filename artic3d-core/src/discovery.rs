@@ -8,7 +8,7 @@ use std::path::Path;
 
 use artic3d_skeleton::discover::{Discovery, DiscoveryConfig, LabelMask, discover, overlay_rgb};
 
-use crate::data::{Crop, ImageSet, InputImage, Observations, list_images, mask_box_crop, read_mask, sample_nearest};
+use crate::data::{Crop, ImageSet, Observations, list_images, mask_box_crop, read_mask, sample_nearest};
 use crate::semantics::config::SemanticsConfig;
 use crate::error::{CoreError, Result};
 

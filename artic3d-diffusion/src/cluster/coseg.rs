@@ -16,13 +16,17 @@ pub struct CosegConfig {
     /// Cells whose normalised distance to that mean is below this are foreground
     /// candidates (reference 0.75).
     pub candidate: f32,
+    /// With a saliency, foreground candidates must also be at least this salient (the
+    /// threshold of the reference's rough masks, §2.4: 0.03). An addition: without it a
+    /// background region that resembles the animal joins the foreground clusters.
+    pub candidate_saliency: f32,
     /// The k-means of each of the two sets.
     pub kmeans: KMeansConfig,
 }
 
 impl Default for CosegConfig {
     fn default() -> Self {
-        Self { saliency: 0.1, candidate: 0.75, kmeans: KMeansConfig::default() }
+        Self { saliency: 0.1, candidate: 0.75, candidate_saliency: 0.03, kmeans: KMeansConfig::default() }
     }
 }
 
@@ -93,7 +97,8 @@ pub fn cosegment(images: &[CellFeatures<'_>], cfg: &CosegConfig) -> (Vec<CellFor
         let d: Vec<f32> = img.cells.chunks(dim.max(1)).map(|f| d2(f, &mean)).collect();
         let max = d.iter().copied().fold(0f32, f32::max).max(1e-12);
         for (c, &dc) in d.iter().enumerate() {
-            let set = if dc / max < cfg.candidate { &mut fg } else { &mut bg };
+            let salient = img.saliency.is_none_or(|s| s[c] >= cfg.candidate_saliency);
+            let set = if dc / max < cfg.candidate && salient { &mut fg } else { &mut bg };
             set.extend_from_slice(&img.cells[c * dim..(c + 1) * dim]);
         }
     }
