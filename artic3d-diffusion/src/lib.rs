@@ -18,6 +18,7 @@
 #![deny(missing_docs)]
 
 pub mod clip;
+pub mod dino;
 mod error;
 mod weights;
 
@@ -27,5 +28,12 @@ pub use clip::preprocess::{CLIP_MEAN, CLIP_STD, clip_pixel_values};
 pub use clip::text::{ClipTextModel, ClipTextOutput};
 pub use clip::tokenizer::{ClipPadding, ClipTokenizer, END_OF_TEXT, START_OF_TEXT};
 pub use clip::vision::{ClipVisionModel, ClipVisionOutput};
+pub use dino::attention::DEFAULT_ATTENTION_CHUNK;
+pub use dino::config::{DinoConfig, DinoVariant};
+pub use dino::extractor::{DinoExtractor, DinoFeatures, ExtractMode, SALIENCY_HEADS, default_saliency_heads};
+pub use dino::interpolate::PosInterpolation;
+pub use dino::model::{DinoModel, DinoOutput};
+pub use dino::names::DinoNaming;
+pub use dino::preprocess::{IMAGENET_MEAN, IMAGENET_STD, dino_pixel_values};
 pub use error::{DiffusionError, Result};
 pub use weights::Weights;

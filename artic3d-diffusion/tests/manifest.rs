@@ -1,14 +1,20 @@
-//! The full-size openai/clip-vit-base-patch32 layout: building both towers from the
-//! manifest in the repository's `fixtures/manifests/` consumes every listed tensor with its listed
-//! shape (with a recording backend that allocates nothing), so a real download loads.
+//! The full-size layouts of openai/clip-vit-base-patch32, facebook/dino-vits8 and
+//! facebook/dinov2-small: building the models from the manifests in the repository's
+//! `fixtures/manifests/` consumes every listed tensor with its listed shape (with a recording
+//! backend that hands out zero tensors), so a real download loads. The DINO manifests are also
+//! renamed to the torch.hub layout, whose sizes are inferred from the shapes alone.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::{Arc, Mutex};
 
-use artic3d_diffusion::{ClipConfig, ClipTextModel, ClipVisionModel, Weights};
+use artic3d_diffusion::{
+    ClipConfig, ClipTextModel, ClipVisionModel, DinoConfig, DinoModel, DinoNaming, DinoVariant, Weights,
+};
 use candle_core::{DType, Device, Shape, Tensor};
 use candle_nn::var_builder::SimpleBackend;
 use candle_nn::{Init, VarBuilder};
+
+mod common;
 
 struct Recording {
     shapes: BTreeMap<String, Vec<usize>>,
@@ -35,9 +41,8 @@ impl SimpleBackend for Recording {
     }
 }
 
-#[test]
-fn clip_vit_base_patch32_manifest_is_consumed_exactly() {
-    let dir = artic3d_testkit::manifest_dir("clip_vit_base_patch32");
+/// The manifest's tensor shapes, checked against its `n_tensors`.
+fn manifest_shapes(dir: &std::path::Path) -> BTreeMap<String, Vec<usize>> {
     let manifest: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("manifest.json")).expect("manifest.json")).unwrap();
     let shapes: BTreeMap<String, Vec<usize>> = manifest["tensors"]
@@ -49,6 +54,21 @@ fn clip_vit_base_patch32_manifest_is_consumed_exactly() {
         })
         .collect();
     assert_eq!(shapes.len(), manifest["n_tensors"].as_u64().unwrap() as usize);
+    shapes
+}
+
+/// Weights over a recording backend, and the set of names the model read.
+fn recording(shapes: &BTreeMap<String, Vec<usize>>, label: &str) -> (Weights, Arc<Mutex<BTreeSet<String>>>) {
+    let used = Arc::new(Mutex::new(BTreeSet::new()));
+    let backend = Recording { shapes: shapes.clone(), used: used.clone() };
+    let vb = VarBuilder::from_backend(Box::new(backend), DType::F32, Device::Cpu);
+    (Weights::from_var_builder(vb, label), used)
+}
+
+#[test]
+fn clip_vit_base_patch32_manifest_is_consumed_exactly() {
+    let dir = artic3d_testkit::manifest_dir("clip_vit_base_patch32");
+    let shapes = manifest_shapes(&dir);
     let config = ClipConfig::from_file(&dir.join("config.json")).unwrap();
     let used = Arc::new(Mutex::new(BTreeSet::new()));
     let backend = Recording { shapes: shapes.clone(), used: used.clone() };
@@ -112,4 +132,47 @@ fn inputs_of_the_wrong_shape_are_refused() {
     let model = ClipTextModel::new(&w, &config).unwrap();
     let ids = Tensor::new(&[[1i64, 5000]], &Device::Cpu).unwrap();
     assert!(model.forward(&ids).unwrap_err().to_string().contains("vocabulary"));
+}
+
+/// Builds a DINO model from the manifest (with its config, then with sizes inferred from the
+/// shapes), and from the manifest renamed to torch.hub names; every tensor must be read.
+fn dino_manifest_is_consumed_exactly(arch: &str, variant: DinoVariant, patch: usize, grid: usize) {
+    let dir = artic3d_testkit::manifest_dir(arch);
+    let shapes = manifest_shapes(&dir);
+    let config = DinoConfig::from_file(&dir.join("config.json")).unwrap();
+    assert_eq!((config.variant, config.patch_size, config.position_grid()), (variant, patch, grid));
+    assert_eq!((config.hidden_size, config.num_attention_heads, config.num_hidden_layers), (384, 6, 12));
+    let (weights, used) = recording(&shapes, arch);
+    let model = DinoModel::new(&weights, Some(&config)).unwrap();
+    assert_eq!(model.naming(), DinoNaming::HuggingFace);
+    let used = used.lock().unwrap().clone();
+    let unused: Vec<_> = shapes.keys().filter(|k| !used.contains(*k)).collect();
+    assert!(unused.is_empty(), "{arch}: manifest tensors the model never reads: {unused:?}");
+    // Without the config: the same sizes from the shapes alone.
+    let (weights, _) = recording(&shapes, arch);
+    assert_eq!(DinoModel::new(&weights, None).unwrap().config(), &config, "{arch}: inferred config");
+    // torch.hub names: sizes inferred, LayerNorm epsilon 1e-6, every renamed tensor read.
+    let hub_shapes = common::to_hub_shapes(&shapes);
+    let (weights, used) = recording(&hub_shapes, arch);
+    let hub = DinoModel::new(&weights, None).unwrap();
+    assert_eq!(hub.naming(), DinoNaming::TorchHub);
+    let want = DinoConfig { layer_norm_eps: 1e-6, ..config };
+    assert_eq!(hub.config(), &want, "{arch}: config inferred from torch.hub shapes");
+    let used = used.lock().unwrap().clone();
+    let unused: Vec<_> = hub_shapes.keys().filter(|k| !used.contains(*k)).collect();
+    assert!(unused.is_empty(), "{arch} (torch.hub names): tensors the model never reads: {unused:?}");
+}
+
+#[test]
+fn dino_vits8_manifest_is_consumed_exactly() {
+    dino_manifest_is_consumed_exactly("dino_vits8", DinoVariant::Vit, 8, 28);
+    // torch.hub's dino_vits8 is this configuration.
+    let dir = artic3d_testkit::manifest_dir("dino_vits8");
+    let (weights, _) = recording(&common::to_hub_shapes(&manifest_shapes(&dir)), "dino_vits8");
+    assert_eq!(DinoModel::new(&weights, None).unwrap().config(), &DinoConfig::dino_vits8());
+}
+
+#[test]
+fn dinov2_small_manifest_is_consumed_exactly() {
+    dino_manifest_is_consumed_exactly("dinov2_small", DinoVariant::Dinov2, 14, 37);
 }

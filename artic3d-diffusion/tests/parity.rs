@@ -3,21 +3,31 @@
 //! README: discover every `case.json`, dispatch on `kind`, build the model from the case's
 //! `config.json`, compare every output with `|y - y_ref| <= atol + rtol·|y_ref|`.
 //!
-//! Kinds whose models are not implemented yet (Stable Diffusion, DINO) are reported as pending
-//! on stderr; an unknown kind fails. `ARTIC3D_PARITY_KINDS=clip_vision,...` selects kinds.
+//! Kinds whose models are not implemented yet (Stable Diffusion) are reported as pending on
+//! stderr; an unknown kind fails. `ARTIC3D_PARITY_KINDS=clip_vision,...` selects kinds.
+//!
+//! The DINO kinds (`vit_dino`, `dinov2`) are checked three ways: with the default attention chunk,
+//! with a chunk of 7 queries (so the chunked path runs over several chunks), and with the weights
+//! renamed in memory to the torch.hub layout (the name map and the fused qkv).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use artic3d_diffusion::{ClipConfig, ClipPadding, ClipTextModel, ClipTokenizer, ClipVisionModel, Weights};
+use artic3d_diffusion::{
+    ClipConfig, ClipPadding, ClipTextModel, ClipTokenizer, ClipVisionModel, DinoConfig, DinoModel, DinoNaming,
+    PosInterpolation, Weights,
+};
 use artic3d_testkit::{parity_kinds, parity_roots};
 use candle_core::{DType, Device, Tensor};
+use candle_nn::VarBuilder;
 use serde_json::Value;
 
+mod common;
+
 /// Kinds this crate implements.
-const IMPLEMENTED: &[&str] = &["clip_vision", "clip_text_proj", "tokenizer"];
-/// Kinds of models that arrive with later issues (SD 2.1 for DASS; DINO features).
-const PENDING: &[&str] = &["unet", "vae_encode", "vae_decode", "clip_text", "vit_dino", "dinov2"];
+const IMPLEMENTED: &[&str] = &["clip_vision", "clip_text_proj", "tokenizer", "vit_dino", "dinov2"];
+/// Kinds of models that arrive with later issues (SD 2.1 for DASS).
+const PENDING: &[&str] = &["unet", "vae_encode", "vae_decode", "clip_text"];
 
 fn cases() -> Vec<(PathBuf, Value)> {
     let mut out = Vec::new();
@@ -87,6 +97,49 @@ fn run_clip_text_proj(dir: &Path, case: &Value) -> Vec<(String, f64)> {
     check_outputs(&io, case, &[("text_embeds", &out.text_embeds), ("last_hidden_state", &out.last_hidden_state)])
 }
 
+/// Every output the case lists: `last_hidden_state`, `keys`, `cls_attention`, each optionally
+/// with the suffix `_hubinterp` (torch.hub's position interpolation instead of transformers').
+fn run_dino(dir: &Path, case: &Value) -> Vec<(String, f64)> {
+    let config = DinoConfig::from_file(&dir.join(case["config"].as_str().unwrap())).unwrap();
+    let weights_path = dir.join(case["weights"].as_str().unwrap());
+    let hf = Weights::load(&weights_path, DType::F32, &Device::Cpu).unwrap();
+    let model = DinoModel::new(&hf, Some(&config)).unwrap();
+    assert_eq!(model.naming(), DinoNaming::HuggingFace);
+    let mut chunked = model.clone();
+    chunked.set_attention_chunk(7);
+    let tensors = candle_core::safetensors::load(&weights_path, &Device::Cpu).unwrap();
+    let vb = VarBuilder::from_tensors(common::to_hub_tensors(&tensors), DType::F32, &Device::Cpu);
+    let hub = DinoModel::new(&Weights::from_var_builder(vb, "renamed in memory"), Some(&config)).unwrap();
+    assert_eq!(hub.naming(), DinoNaming::TorchHub);
+    let io = io(dir, case);
+    let px = tensor(&io, case, "inputs", "pixel_values");
+    let mut results = Vec::new();
+    let roles: Vec<&String> = case["outputs"].as_object().unwrap().keys().collect();
+    assert!(!roles.is_empty(), "{}: no outputs", dir.display());
+    for (label, m) in [("", &model), (" (chunk 7)", &chunked), (" (torch.hub names)", &hub)] {
+        let mut cache: HashMap<bool, artic3d_diffusion::DinoOutput> = HashMap::new();
+        for role in &roles {
+            let (base, hubinterp) = match role.strip_suffix("_hubinterp") {
+                Some(b) => (b, true),
+                None => (role.as_str(), false),
+            };
+            let out = cache.entry(hubinterp).or_insert_with(|| {
+                let rule = if hubinterp { PosInterpolation::HubScaleFactor } else { PosInterpolation::SizeBased };
+                m.forward(px, rule).unwrap()
+            });
+            let got = match base {
+                "last_hidden_state" => &out.last_hidden_state,
+                "keys" => &out.keys,
+                "cls_attention" => &out.cls_attention,
+                other => panic!("{}: unknown DINO output role `{other}`", dir.display()),
+            };
+            let ratio = compare(role, got, tensor(&io, case, "outputs", role), case);
+            results.push((format!("{role}{label}"), ratio));
+        }
+    }
+    results
+}
+
 fn run_tokenizer(dir: &Path, case: &Value) -> Vec<(String, f64)> {
     let io = io(dir, case);
     let prompts: Vec<&str> = case["prompts"].as_array().unwrap().iter().map(|p| p.as_str().unwrap()).collect();
@@ -144,6 +197,7 @@ fn parity_with_reference_libraries() {
             "clip_vision" => run_clip_vision(&dir, &case),
             "clip_text_proj" => run_clip_text_proj(&dir, &case),
             "tokenizer" => run_tokenizer(&dir, &case),
+            "vit_dino" | "dinov2" => run_dino(&dir, &case),
             k if PENDING.contains(&k) => {
                 eprintln!("PENDING parity case {} (kind `{k}`): model not implemented yet", dir.display());
                 continue;

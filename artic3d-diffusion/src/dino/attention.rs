@@ -1,0 +1,164 @@
+//! Multi-head self-attention over query chunks, so that no full `T × T` score matrix is ever
+//! held: for each chunk of `C` queries, one batched matmul over all heads gives the
+//! `[B, H, C, T]` scores, an in-place row softmax turns them into probabilities, and a second
+//! batched matmul gives the chunk's output. Peak attention memory is `B·H·C·T` floats instead
+//! of `B·H·T²` (at 16,385 tokens, 6 heads and C = 1024: 0.4 GB instead of 6.4 GB).
+
+use candle_core::{CpuStorage, Layout, Tensor};
+use rayon::prelude::*;
+
+use crate::error::Result;
+
+/// Default query-chunk size (measured on the 2-core benchmark machine; see `docs/notes/dino.md`).
+pub const DEFAULT_ATTENTION_CHUNK: usize = 1024;
+
+/// What one attention call returns.
+pub(crate) struct AttentionOutput {
+    /// `[B, T, D]` the heads' outputs concatenated (before the output projection).
+    pub out: Tensor,
+    /// `[B, H, T]` row 0 (the CLS query) of the softmax probabilities, when asked for.
+    pub cls_attention: Option<Tensor>,
+}
+
+/// Attention from the `[B, H, T, hd]` queries (already scaled by `1/sqrt(hd)`), keys and values.
+pub(crate) fn chunked_attention(
+    q: &Tensor,
+    k: &Tensor,
+    v: &Tensor,
+    chunk: usize,
+    want_cls: bool,
+) -> Result<AttentionOutput> {
+    let (b, h, t, hd) = q.dims4()?;
+    let kt = k.t()?;
+    let chunk = chunk.max(1);
+    let mut outs = Vec::with_capacity(t.div_ceil(chunk));
+    let mut cls_attention = None;
+    let mut start = 0;
+    while start < t {
+        let len = chunk.min(t - start);
+        let qc = q.narrow(2, start, len)?;
+        let scores = qc.matmul(&kt)?;
+        let probs = softmax_rows(scores)?;
+        if start == 0 && want_cls {
+            cls_attention = Some(probs.narrow(2, 0, 1)?.squeeze(2)?.contiguous()?);
+        }
+        outs.push(probs.matmul(v)?);
+        start += len;
+    }
+    let out = Tensor::cat(&outs, 2)?;
+    let out = out.transpose(1, 2)?.reshape((b, t, h * hd))?;
+    Ok(AttentionOutput { out, cls_attention })
+}
+
+/// Softmax over the last dimension, in place on CPU f32 (a vectorisable exponential, rows in
+/// parallel); other devices and types use Candle's kernel.
+fn softmax_rows(scores: Tensor) -> Result<Tensor> {
+    if scores.device().is_cpu() && scores.dtype() == candle_core::DType::F32 && scores.is_contiguous() {
+        scores.inplace_op1(&SoftmaxRows)?;
+        Ok(scores)
+    } else {
+        Ok(candle_nn::ops::softmax_last_dim(&scores)?)
+    }
+}
+
+struct SoftmaxRows;
+
+impl candle_core::InplaceOp1 for SoftmaxRows {
+    fn name(&self) -> &'static str {
+        "dino-softmax-rows"
+    }
+
+    fn cpu_fwd(&self, storage: &mut CpuStorage, layout: &Layout) -> candle_core::Result<()> {
+        let CpuStorage::F32(data) = storage else { candle_core::bail!("dino softmax: f32 only") };
+        let Some((start, end)) = layout.contiguous_offsets() else {
+            candle_core::bail!("dino softmax: contiguous scores only")
+        };
+        let dim = layout.dims().last().copied().unwrap_or(1).max(1);
+        data[start..end].par_chunks_mut(dim).for_each(softmax_row);
+        Ok(())
+    }
+}
+
+const LANES: usize = 8;
+
+/// Softmax of one row in place.
+pub(crate) fn softmax_row(row: &mut [f32]) {
+    let mut lanes = [f32::NEG_INFINITY; LANES];
+    let mut chunks = row.chunks_exact(LANES);
+    for c in &mut chunks {
+        for l in 0..LANES {
+            lanes[l] = lanes[l].max(c[l]);
+        }
+    }
+    let mut max = chunks.remainder().iter().fold(f32::NEG_INFINITY, |m, &x| m.max(x));
+    max = lanes.iter().fold(max, |m, &x| m.max(x));
+    if !max.is_finite() {
+        // All −∞ (or NaN): leave a uniform or NaN row, as a reference softmax would.
+        let n = row.len() as f32;
+        row.iter_mut().for_each(|x| *x = if max.is_nan() { f32::NAN } else { 1.0 / n });
+        return;
+    }
+    let mut sums = [0.0f32; LANES];
+    let mut chunks = row.chunks_exact_mut(LANES);
+    for c in &mut chunks {
+        for l in 0..LANES {
+            let e = exp_nonpositive(c[l] - max);
+            c[l] = e;
+            sums[l] += e;
+        }
+    }
+    let mut sum = 0.0f32;
+    for x in chunks.into_remainder() {
+        *x = exp_nonpositive(*x - max);
+        sum += *x;
+    }
+    sum += sums.iter().sum::<f32>();
+    let inv = 1.0 / sum;
+    row.iter_mut().for_each(|x| *x *= inv);
+}
+
+/// `e^x` for `x ≤ 0` (inputs below −80 give e^−80 ≈ 2e−35, nothing next to the row maximum's 1):
+/// Cody–Waite reduction by ln 2 and a degree-6 Taylor polynomial, relative error ≈ 2e−7.
+/// Branch-free, so the loops above vectorise.
+#[inline(always)]
+fn exp_nonpositive(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    const ROUND: f32 = 12_582_912.0; // 1.5 · 2^23: adding and subtracting it rounds to an integer
+    let x = x.max(-80.0);
+    let n = (x * LOG2E + ROUND) - ROUND;
+    let r = x - n * LN2_HI - n * LN2_LO;
+    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    p * scale
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_exp_is_accurate() {
+        let mut worst = 0.0f64;
+        for i in 0..=800_000 {
+            let x = -(i as f32) * 1e-4;
+            let got = f64::from(exp_nonpositive(x));
+            let want = f64::from(x).exp();
+            worst = worst.max((got - want).abs() / want);
+        }
+        assert!(worst < 5e-7, "relative error {worst}");
+    }
+
+    #[test]
+    fn softmax_row_matches_definition() {
+        let mut row: Vec<f32> = (0..37).map(|i| ((i * 7919) % 23) as f32 * 0.37 - 3.0).collect();
+        let max = row.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+        let want: Vec<f64> = row.iter().map(|&x| f64::from(x - max).exp()).collect();
+        let total: f64 = want.iter().sum();
+        softmax_row(&mut row);
+        for (g, w) in row.iter().zip(&want) {
+            assert!((f64::from(*g) - w / total).abs() < 1e-7);
+        }
+    }
+}
