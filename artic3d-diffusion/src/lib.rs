@@ -19,6 +19,7 @@
 
 pub mod clip;
 pub mod cluster;
+pub mod dino;
 mod error;
 mod weights;
 
@@ -32,5 +33,12 @@ pub use cluster::coseg::{CellFeatures, CellForeground, CosegConfig, cosegment};
 pub use cluster::kmeans::{KMeans, KMeansConfig};
 pub use cluster::pca::Pca;
 pub use cluster::refine::{RefineConfig, refine_foreground};
+pub use dino::attention::DEFAULT_ATTENTION_CHUNK;
+pub use dino::config::{DinoConfig, DinoVariant};
+pub use dino::extractor::{DinoExtractor, DinoFeatures, ExtractMode, SALIENCY_HEADS, default_saliency_heads};
+pub use dino::interpolate::PosInterpolation;
+pub use dino::model::{DinoModel, DinoOutput};
+pub use dino::names::DinoNaming;
+pub use dino::preprocess::{IMAGENET_MEAN, IMAGENET_STD, dino_pixel_values};
 pub use error::{DiffusionError, Result};
 pub use weights::Weights;
