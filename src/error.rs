@@ -71,10 +71,22 @@ pub enum Error {
     #[error("no images given (`OptimizerBuilder::images` or `inputs`)")]
     NoImages,
     /// The builder was given images without masks and without features to estimate them.
-    #[error("{images}: images without masks need a feature source to estimate them (give masks, features or a DINO model)")]
+    #[error(
+        "{images}: images without masks need a feature source to estimate them (give masks, features or a DINO model)"
+    )]
     NoMasks {
         /// The images folder.
         images: PathBuf,
+    },
+    /// A DINO checkpoint of the other generation than the one asked for.
+    #[error("{path}: is a {got:?} model, not {expected:?}")]
+    DinoVariant {
+        /// The checkpoint.
+        path: PathBuf,
+        /// What was asked for.
+        expected: artic3d_diffusion::DinoVariant,
+        /// What the file holds.
+        got: artic3d_diffusion::DinoVariant,
     },
 }
 

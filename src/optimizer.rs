@@ -5,6 +5,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use artic3d_core::{Hooks, ImageSet, Progress, ReconstructConfig, Reconstruction};
+use artic3d_diffusion::{DinoExtractor, DinoVariant, ExtractMode};
 use artic3d_skeleton::Skeleton;
 use artic3d_skeleton::discover::{Discovery, DiscoveryConfig};
 use candle_core::Device;
@@ -35,6 +36,7 @@ pub struct OptimizerBuilder {
     images: Option<PathBuf>,
     masks: Option<PathBuf>,
     features: Option<PathBuf>,
+    dino: Option<(PathBuf, Option<DinoVariant>)>,
     inputs: Option<ImageSet>,
     skeleton: Option<Skeleton>,
     skeleton_file: Option<PathBuf>,
@@ -172,6 +174,16 @@ impl OptimizerBuilder {
         self
     }
 
+    /// A DINO model to compute the descriptors with (ARTIC3D's 64×64 key facet and saliency,
+    /// spec §2.3): a Hugging Face folder (`config.json` + `model.safetensors`, as
+    /// `facebook/dino-vits8` or `facebook/dinov2-small`) or a `.safetensors` file in either
+    /// naming. `variant` insists on DINO v1 or v2 (an error otherwise). Ignored when
+    /// [`OptimizerBuilder::features`] is given.
+    pub fn dino(mut self, path: impl AsRef<Path>, variant: Option<DinoVariant>) -> Self {
+        self.dino = Some((path.as_ref().to_path_buf(), variant));
+        self
+    }
+
     /// Images already in memory (instead of [`OptimizerBuilder::images`]).
     pub fn inputs(mut self, inputs: ImageSet) -> Self {
         self.inputs = Some(inputs);
@@ -246,12 +258,22 @@ impl OptimizerBuilder {
         };
         let config = self.config.unwrap_or_default();
         config.validate()?;
-        let inputs = match &self.features {
-            Some(dir) => {
+        let device = self.device.unwrap_or(Device::Cpu);
+        let inputs = match (&self.features, &self.dino) {
+            (Some(dir), _) => {
                 let maps = artic3d_core::read_feature_dir(dir, &inputs.names())?;
                 inputs.with_features(maps)?
             }
-            None => inputs,
+            (None, Some((path, variant))) => {
+                let dino = DinoExtractor::load(path, &device)?;
+                let got = dino.model().config().variant;
+                if variant.is_some_and(|v| v != got) {
+                    return Err(Error::DinoVariant { path: path.clone(), expected: variant.unwrap_or(got), got });
+                }
+                let maps = artic3d_core::extract_features(&inputs, &dino, ExtractMode::Standard, &|_, _| {})?;
+                inputs.with_features(maps)?
+            }
+            (None, None) => inputs,
         };
         let inputs = if inputs.has_masks() {
             inputs
@@ -291,7 +313,7 @@ impl OptimizerBuilder {
             discovery_config,
             config,
             seed: self.seed,
-            device: self.device.unwrap_or(Device::Cpu),
+            device,
             progress: self.progress,
             cancel: self.cancel,
         })

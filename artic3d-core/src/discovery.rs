@@ -8,9 +8,10 @@ use std::path::Path;
 
 use artic3d_skeleton::discover::{Discovery, DiscoveryConfig, LabelMask, discover, overlay_rgb};
 
-use crate::data::{Crop, ImageSet, Observations, list_images, mask_box_crop, read_mask, sample_nearest};
-use crate::semantics::config::SemanticsConfig;
+use crate::data::{ImageSet, list_images, mask_box_crop, read_mask, sample_nearest};
 use crate::error::{CoreError, Result};
+use crate::semantics::config::SemanticsConfig;
+use crate::semantics::grid::pixel_clusters;
 
 /// Side of the square masks discovery works on (the reference's label-mask size).
 pub const DISCOVERY_SIZE: usize = 512;
@@ -116,18 +117,7 @@ pub fn discover_inputs(
     semantics: &SemanticsConfig,
 ) -> Result<Discovery> {
     let clusters = match inputs.features() {
-        Some(_) => {
-            let hw = 64;
-            let obs = Observations::with_semantics(inputs, hw, margin, hw, semantics, &candle_core::Device::Cpu)?;
-            Some(
-                inputs
-                    .iter()
-                    .zip(&obs.crops)
-                    .zip(&obs.grid.labels)
-                    .map(|((img, crop), labels)| grid_labels_on_image(labels, hw, crop, img.width, img.height))
-                    .collect::<Vec<_>>(),
-            )
-        }
+        Some(_) => Some(pixel_clusters(inputs, margin, semantics)?),
         None => None,
     };
     let label_masks: Vec<LabelMask> = inputs
@@ -138,36 +128,6 @@ pub fn discover_inputs(
         })
         .collect();
     Ok(discover(&label_masks, clusters.is_some(), reference, config)?)
-}
-
-/// The label of the crop-grid cell under every pixel of the `width × height` image (0 off
-/// the crop); unlabelled cells take the label of the nearest labelled one, so that every
-/// mask pixel gets a cluster even where the coarse grid calls it background.
-fn grid_labels_on_image(labels: &[u8], hw: usize, crop: &Crop, width: u32, height: u32) -> Vec<u8> {
-    let mut labels = labels.to_vec();
-    let mut queue: std::collections::VecDeque<usize> = (0..hw * hw).filter(|&p| labels[p] > 0).collect();
-    while let Some(p) = queue.pop_front() {
-        let (i, j) = (p / hw, p % hw);
-        let next = [(i > 0).then(|| p - hw), (i + 1 < hw).then(|| p + hw), (j > 0).then(|| p - 1), (j + 1 < hw).then(|| p + 1)];
-        for q in next.into_iter().flatten() {
-            if labels[q] == 0 {
-                labels[q] = labels[p];
-                queue.push_back(q);
-            }
-        }
-    }
-    let (w, h) = (width as usize, height as usize);
-    let mut out = vec![0u8; w * h];
-    for y in 0..h {
-        let v = ((y as f64 + 0.5 - crop.y0) / crop.side * hw as f64).floor();
-        for x in 0..w {
-            let u = ((x as f64 + 0.5 - crop.x0) / crop.side * hw as f64).floor();
-            if u >= 0.0 && v >= 0.0 && (u as usize) < hw && (v as usize) < hw {
-                out[y * w + x] = labels[v as usize * hw + u as usize];
-            }
-        }
-    }
-    out
 }
 
 /// The overlay image of a discovery: the reference mask, its pixel skeleton, bones coloured

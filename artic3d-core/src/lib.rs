@@ -41,7 +41,10 @@ pub use model::{ArticulatedModel, InstanceParams, Posed, part_faces, sphere_tens
 pub use reconstruct::{Reconstruction, reconstruct};
 pub use rendering::{render_masks, render_masks_with, render_part_labels};
 pub use semantics::config::SemanticsConfig;
+pub use semantics::dino::extract_features;
+pub use semantics::grid::pixel_clusters;
 pub use semantics::masks::estimate_masks;
+pub use semantics::overlay::cluster_overlay;
 pub use semantics::standin::{StandinConfig, StandinEmbedding};
 pub use sphere::SphereMesh;
 pub use stages::{

@@ -74,7 +74,8 @@ pub fn reconstruct(
         return Err(CoreError::Input("no images".into()));
     }
     let n = inputs.len();
-    let obs = Observations::with_semantics(inputs, cfg.size, cfg.crop_margin, cfg.feature_grid, &cfg.semantics, device)?;
+    let obs =
+        Observations::with_semantics(inputs, cfg.size, cfg.crop_margin, cfg.feature_grid, &cfg.semantics, device)?;
     let mut stages = Vec::new();
     let (azimuth, found) = if let Some(given) = skeleton_azimuths(inputs, skeleton)? {
         (given, None)

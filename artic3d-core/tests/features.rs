@@ -44,7 +44,10 @@ fn cosegmented_masks_match_the_ground_truth() {
         ious.push(mask_iou(m, &gt));
         if let Ok(dir) = std::env::var("ARTIC3D_DEBUG_MASKS") {
             let px: Vec<u8> = m.iter().map(|&v| (v * 255.0) as u8).collect();
-            image::GrayImage::from_raw(img.width, img.height, px).unwrap().save(format!("{dir}/{}.png", img.name)).unwrap();
+            image::GrayImage::from_raw(img.width, img.height, px)
+                .unwrap()
+                .save(format!("{dir}/{}.png", img.name))
+                .unwrap();
         }
     }
     let mean = ious.iter().sum::<f64>() / ious.len() as f64;

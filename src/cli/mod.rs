@@ -1,6 +1,7 @@
 //! Command-line interface: argument definitions and dispatch.
 
 mod eval;
+mod features;
 mod reconstruct;
 mod render;
 mod skeleton;
@@ -23,6 +24,8 @@ enum Command {
     Synth(synth::SynthArgs),
     /// Render a mesh with a camera into a PNG (mask, soft silhouette, RGB or depth).
     Render(render::RenderArgs),
+    /// DINO features of a photo collection (feature files, masks, cluster overlays).
+    Features(features::FeaturesArgs),
     /// Reconstruct articulated, textured models from a folder of photos and masks.
     Reconstruct(reconstruct::ReconstructArgs),
     /// Discover a skeleton from a collection's masks (skeleton.json + an overlay PNG).
@@ -42,6 +45,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Reconstruct(a) => reconstruct::run(a),
         Command::Skeleton(a) => skeleton::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Features(a) => features::run(a),
         Command::StandinFeatures(a) => standin::run(a),
     }
 }

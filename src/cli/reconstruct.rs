@@ -28,8 +28,15 @@ pub struct ReconstructArgs {
     masks: Option<PathBuf>,
     /// Folder of descriptor files (`NAME.safetensors`, tensor `features` [D, h, w], optional
     /// `saliency` [h, w]), as `artic3d features` writes.
-    #[arg(long)]
+    #[arg(long, conflicts_with_all = ["dino", "dinov2"])]
     features: Option<PathBuf>,
+    /// A DINO ViT-S/8 model (a `facebook/dino-vits8` folder or a `.safetensors` file) to
+    /// compute the features with.
+    #[arg(long, conflicts_with = "dinov2")]
+    dino: Option<PathBuf>,
+    /// A DINOv2 model (a `facebook/dinov2-small` folder or a `.safetensors` file).
+    #[arg(long)]
+    dinov2: Option<PathBuf>,
     /// Skeleton JSON; without it the skeleton is discovered from the masks.
     #[arg(long)]
     skeleton: Option<PathBuf>,
@@ -85,6 +92,12 @@ pub fn run(a: ReconstructArgs) -> anyhow::Result<()> {
     }
     if let Some(f) = &a.features {
         builder = builder.features(f);
+    }
+    if let Some(p) = &a.dino {
+        builder = builder.dino(p, Some(artic3d_diffusion::DinoVariant::Vit));
+    }
+    if let Some(p) = &a.dinov2 {
+        builder = builder.dino(p, Some(artic3d_diffusion::DinoVariant::Dinov2));
     }
     if let Some(m) = &a.masks {
         builder = builder.masks(m);

@@ -5,7 +5,9 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, bail};
-use artic3d_core::{IMAGE_EXTENSIONS, StandinConfig, StandinEmbedding, feature_path, find_named, list_images, read_mask};
+use artic3d_core::{
+    IMAGE_EXTENSIONS, StandinConfig, StandinEmbedding, feature_path, find_named, list_images, read_mask,
+};
 use clap::Args;
 
 #[derive(Debug, Args)]
@@ -65,12 +67,23 @@ pub fn run(a: StandinArgs) -> anyhow::Result<()> {
             if (mw, mh) != (w, h) {
                 bail!("{}: mask is {mw}×{mh}, the image {w}×{h}", mpath.display());
             }
-            ids.iter_mut().zip(&mask).for_each(|(id, &m)| if m <= 0.0 { *id = 0 });
+            ids.iter_mut().zip(&mask).for_each(|(id, &m)| {
+                if m <= 0.0 {
+                    *id = 0
+                }
+            });
         }
         let rgbf: Vec<f32> = rgb.as_raw().iter().map(|&c| f32::from(c) / 255.0).collect();
         let map = embedding.image(&rgbf, &ids, w as usize, h as usize, k as u64 + 1);
         artic3d::run_folder::write_atomic(&feature_path(&a.out, name), &map.to_bytes()?)?;
     }
-    println!("wrote {} stand-in feature files ({}×{} cells, D = {}) to {}", images.len(), a.grid, a.grid, a.dim, a.out.display());
+    println!(
+        "wrote {} stand-in feature files ({}×{} cells, D = {}) to {}",
+        images.len(),
+        a.grid,
+        a.grid,
+        a.dim,
+        a.out.display()
+    );
     Ok(())
 }

@@ -43,7 +43,10 @@ impl FeatureMap {
     /// [`CoreError::FeatureFile`] naming `path`.
     pub fn validate(&self, path: &Path) -> Result<()> {
         if self.dim == 0 || self.h == 0 || self.w == 0 {
-            return Err(bad(path, format!("`{FEATURES_TENSOR}` is [{}, {}, {}]: every side must be ≥ 1", self.dim, self.h, self.w)));
+            return Err(bad(
+                path,
+                format!("`{FEATURES_TENSOR}` is [{}, {}, {}]: every side must be ≥ 1", self.dim, self.h, self.w),
+            ));
         }
         if self.features.len() != self.dim * self.h * self.w {
             return Err(bad(path, "feature values do not match [D, h, w]"));
@@ -53,7 +56,10 @@ impl FeatureMap {
         }
         if let Some(s) = &self.saliency {
             if s.len() != self.h * self.w {
-                return Err(bad(path, format!("`{SALIENCY_TENSOR}` must be [{}, {}] like the features", self.h, self.w)));
+                return Err(bad(
+                    path,
+                    format!("`{SALIENCY_TENSOR}` must be [{}, {}] like the features", self.h, self.w),
+                ));
             }
             if let Some(k) = s.iter().position(|v| !(0.0..=1.0).contains(v)) {
                 return Err(bad(path, format!("`{SALIENCY_TENSOR}` value {} at {k} is outside [0, 1]", s[k])));
@@ -105,7 +111,10 @@ impl FeatureMap {
     /// Tensor or serialisation errors.
     pub fn to_bytes(&self) -> Result<Vec<u8>> {
         let mut t = HashMap::new();
-        t.insert(FEATURES_TENSOR.to_string(), Tensor::from_vec(self.features.clone(), (self.dim, self.h, self.w), &Device::Cpu)?);
+        t.insert(
+            FEATURES_TENSOR.to_string(),
+            Tensor::from_vec(self.features.clone(), (self.dim, self.h, self.w), &Device::Cpu)?,
+        );
         if let Some(s) = &self.saliency {
             t.insert(SALIENCY_TENSOR.to_string(), Tensor::from_vec(s.clone(), (self.h, self.w), &Device::Cpu)?);
         }

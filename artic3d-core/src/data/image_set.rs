@@ -283,7 +283,11 @@ impl ImageSet {
     /// A count mismatch.
     pub fn with_features(mut self, features: Vec<FeatureMap>) -> Result<Self> {
         if features.len() != self.images.len() {
-            return Err(CoreError::Length { what: "feature maps".into(), expected: self.images.len(), got: features.len() });
+            return Err(CoreError::Length {
+                what: "feature maps".into(),
+                expected: self.images.len(),
+                got: features.len(),
+            });
         }
         self.features = Some(features);
         Ok(self)

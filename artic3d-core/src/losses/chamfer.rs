@@ -39,9 +39,8 @@ fn semantic_pairs<'p>(
         phi[p * d..(p + 1) * d].iter().zip(psi(b)).map(|(a, c)| (a - c) * (a - c)).sum::<f32>() * inv_d
     };
     // Per part and cell: the constant part of the vertex → cell cost.
-    let costs: Vec<Vec<f32>> = (0..nb)
-        .map(|b| (0..p_count).map(|p| (if m[p] > 0.0 { 0.0 } else { 1.0 }) + fdist(p, b)).collect())
-        .collect();
+    let costs: Vec<Vec<f32>> =
+        (0..nb).map(|b| (0..p_count).map(|p| (if m[p] > 0.0 { 0.0 } else { 1.0 }) + fdist(p, b)).collect()).collect();
     let trees: Vec<ImmutableKdTree<f32, 2>> = (0..nb)
         .map(|b| {
             let pts: Vec<[f32; 2]> = (b * verts_per_part..((b + 1) * verts_per_part).min(n))
@@ -184,7 +183,11 @@ pub fn feature_loss(
     let values = uv.detach().to_dtype(candle_core::DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
     let w = w_xy as f32;
     if d > 0 && part_feats.len() < n.div_ceil(verts_per_part.max(1)) * d {
-        return Err(CoreError::Length { what: "part features ψ".into(), expected: n.div_ceil(verts_per_part.max(1)) * d, got: part_feats.len() });
+        return Err(CoreError::Length {
+            what: "part features ψ".into(),
+            expected: n.div_ceil(verts_per_part.max(1)) * d,
+            got: part_feats.len(),
+        });
     }
     let cell = |p: usize| [(p % hw) as f32 / (hw - 1) as f32, (p / hw) as f32 / (hw - 1) as f32];
     let terms: Vec<Pairs> = images
@@ -272,7 +275,8 @@ mod tests {
     fn setup(seed: u64) -> (FeatureGrid, Vec<f32>, Vec<f32>, usize, usize) {
         let (hw, d, vpp, nb) = (12, 3, 7, 2);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let masks = vec![(0..hw * hw).map(|p| if (3..9).contains(&(p % hw)) && p / hw > 2 { 1.0 } else { 0.0 }).collect()];
+        let masks =
+            vec![(0..hw * hw).map(|p| if (3..9).contains(&(p % hw)) && p / hw > 2 { 1.0 } else { 0.0 }).collect()];
         let features = vec![(0..hw * hw * d).map(|_| rng.random_range(-1.0..1.0)).collect()];
         let mut grid = FeatureGrid::from_masks(hw, masks);
         grid.dim = d;
@@ -287,7 +291,8 @@ mod tests {
         let (hw, d) = (grid.hw, grid.dim);
         let n = uv.len() / 2;
         let q = |p: usize| {
-            let mut v = vec![w * (p % hw) as f32 / (hw - 1) as f32, w * (p / hw) as f32 / (hw - 1) as f32, grid.masks[0][p]];
+            let mut v =
+                vec![w * (p % hw) as f32 / (hw - 1) as f32, w * (p / hw) as f32 / (hw - 1) as f32, grid.masks[0][p]];
             v.extend(grid.feature(0, p).iter().map(|f| f / (d as f32).sqrt()));
             v
         };
@@ -304,7 +309,8 @@ mod tests {
             .map(|p| verts.iter().map(|v| d2(&cells[p], v)).fold(f64::INFINITY, f64::min))
             .sum::<f64>()
             / (hw * hw) as f64;
-        let t2: f64 = verts.iter().map(|v| cells.iter().map(|c| d2(c, v)).fold(f64::INFINITY, f64::min)).sum::<f64>() / n as f64;
+        let t2: f64 =
+            verts.iter().map(|v| cells.iter().map(|c| d2(c, v)).fold(f64::INFINITY, f64::min)).sum::<f64>() / n as f64;
         t1 + 0.1 * t2
     }
 
@@ -324,7 +330,8 @@ mod tests {
     #[test]
     fn gradient_matches_finite_differences() {
         let (grid, psi, uv, vpp, n) = setup(5);
-        let var = candle_core::Var::from_tensor(&Tensor::from_vec(uv.clone(), (1, n, 2), &Device::Cpu).unwrap()).unwrap();
+        let var =
+            candle_core::Var::from_tensor(&Tensor::from_vec(uv.clone(), (1, n, 2), &Device::Cpu).unwrap()).unwrap();
         let loss = feature_loss(var.as_tensor(), &grid, &[0], &psi, vpp, 2.0).unwrap();
         let g = loss.backward().unwrap().get(var.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
         let eps = 1e-3f64;

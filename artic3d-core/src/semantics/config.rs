@@ -24,6 +24,11 @@ pub struct SemanticsConfig {
 
 impl Default for SemanticsConfig {
     fn default() -> Self {
-        Self { dim: 20, clusters: KMeansConfig::default(), coseg: CosegConfig::default(), refine: RefineConfig::default() }
+        Self {
+            dim: 20,
+            clusters: KMeansConfig::default(),
+            coseg: CosegConfig::default(),
+            refine: RefineConfig::default(),
+        }
     }
 }

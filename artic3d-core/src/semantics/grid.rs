@@ -3,7 +3,7 @@
 
 use artic3d_diffusion::{KMeans, Pca};
 
-use crate::data::{Crop, ImageSet};
+use crate::data::{Crop, ImageSet, Observations};
 use crate::error::Result;
 use crate::losses::FeatureGrid;
 use crate::semantics::config::SemanticsConfig;
@@ -17,7 +17,12 @@ use crate::semantics::config::SemanticsConfig;
 ///
 /// # Errors
 /// Tensor errors of the PCA.
-pub fn fill_semantic_grid(grid: &mut FeatureGrid, inputs: &ImageSet, crops: &[Crop], cfg: &SemanticsConfig) -> Result<()> {
+pub fn fill_semantic_grid(
+    grid: &mut FeatureGrid,
+    inputs: &ImageSet,
+    crops: &[Crop],
+    cfg: &SemanticsConfig,
+) -> Result<()> {
     let Some(maps) = inputs.features() else { return Ok(()) };
     let hw = grid.hw;
     let raw_dim = maps.first().map_or(0, |m| m.dim);
@@ -99,4 +104,58 @@ pub fn fill_semantic_grid(grid: &mut FeatureGrid, inputs: &ImageSet, crops: &[Cr
         })
         .collect();
     Ok(())
+}
+
+/// The part cluster under every pixel of every photo (0 = none, `k` = cluster `k − 1`): the
+/// collection's clusters on 64×64 crop grids carried back to the photos.
+///
+/// # Errors
+/// An image without a mask; tensor errors of the PCA.
+pub fn pixel_clusters(inputs: &ImageSet, margin: f64, cfg: &SemanticsConfig) -> Result<Vec<Vec<u8>>> {
+    let hw = 64;
+    let obs = Observations::with_semantics(inputs, hw, margin, hw, cfg, &candle_core::Device::Cpu)?;
+    Ok(inputs
+        .iter()
+        .zip(&obs.crops)
+        .zip(&obs.grid.labels)
+        .map(|((img, crop), labels)| {
+            let on = grid_labels_on_image(labels, hw, crop, img.width, img.height);
+            on.iter().zip(&img.mask).map(|(&l, &m)| if m > 0.0 { l } else { 0 }).collect()
+        })
+        .collect())
+}
+
+/// The label of the crop-grid cell under every pixel of the `width × height` image (0 off
+/// the crop); unlabelled cells take the label of the nearest labelled one, so that every
+/// mask pixel gets a cluster even where the coarse grid calls it background.
+fn grid_labels_on_image(labels: &[u8], hw: usize, crop: &Crop, width: u32, height: u32) -> Vec<u8> {
+    let mut labels = labels.to_vec();
+    let mut queue: std::collections::VecDeque<usize> = (0..hw * hw).filter(|&p| labels[p] > 0).collect();
+    while let Some(p) = queue.pop_front() {
+        let (i, j) = (p / hw, p % hw);
+        let next = [
+            (i > 0).then(|| p - hw),
+            (i + 1 < hw).then(|| p + hw),
+            (j > 0).then(|| p - 1),
+            (j + 1 < hw).then(|| p + 1),
+        ];
+        for q in next.into_iter().flatten() {
+            if labels[q] == 0 {
+                labels[q] = labels[p];
+                queue.push_back(q);
+            }
+        }
+    }
+    let (w, h) = (width as usize, height as usize);
+    let mut out = vec![0u8; w * h];
+    for y in 0..h {
+        let v = ((y as f64 + 0.5 - crop.y0) / crop.side * hw as f64).floor();
+        for x in 0..w {
+            let u = ((x as f64 + 0.5 - crop.x0) / crop.side * hw as f64).floor();
+            if u >= 0.0 && v >= 0.0 && (u as usize) < hw && (v as usize) < hw {
+                out[y * w + x] = labels[v as usize * hw + u as usize];
+            }
+        }
+    }
+    out
 }

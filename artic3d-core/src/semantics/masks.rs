@@ -14,9 +14,9 @@ use crate::semantics::config::SemanticsConfig;
 /// [`CoreError::Input`] when the set has no features, or an image whose estimate is empty
 /// (nothing stands out from the collection's background).
 pub fn estimate_masks(inputs: &ImageSet, cfg: &SemanticsConfig) -> Result<Vec<Vec<f32>>> {
-    let maps = inputs
-        .features()
-        .ok_or_else(|| CoreError::Input("masks cannot be estimated without features (give --features or --dino)".into()))?;
+    let maps = inputs.features().ok_or_else(|| {
+        CoreError::Input("masks cannot be estimated without features (give --features or --dino)".into())
+    })?;
     let cells: Vec<Vec<f32>> = maps.iter().map(|m| m.unit_cells()).collect();
     let views: Vec<CellFeatures<'_>> = maps
         .iter()

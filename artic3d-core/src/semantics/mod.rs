@@ -3,7 +3,9 @@
 //! none are given, the per-part descriptors ψ, and stand-in descriptors for rendered data.
 
 pub mod config;
+pub mod dino;
 pub mod grid;
 pub mod masks;
+pub mod overlay;
 pub mod psi;
 pub mod standin;

@@ -13,7 +13,8 @@ fn bilinear(values: &[f32], hw: usize, c: usize, u: f32, v: f32, out: &mut [f32]
     let (tx, ty) = (x - j0 as f32, y - i0 as f32);
     for (k, o) in out.iter_mut().enumerate() {
         let at = |i: usize, j: usize| values[(i * hw + j) * c + k];
-        *o = (at(i0, j0) * (1.0 - tx) + at(i0, j1) * tx) * (1.0 - ty) + (at(i1, j0) * (1.0 - tx) + at(i1, j1) * tx) * ty;
+        *o =
+            (at(i0, j0) * (1.0 - tx) + at(i0, j1) * tx) * (1.0 - ty) + (at(i1, j0) * (1.0 - tx) + at(i1, j1) * tx) * ty;
     }
 }
 

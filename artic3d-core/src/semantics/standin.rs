@@ -153,14 +153,25 @@ mod tests {
     /// cells follow the image colour.
     #[test]
     fn mirrored_surface_points_share_descriptors() {
-        let verts = [[1.0, 0.0, 0.0], [1.0, 0.1, 0.0], [1.0, 0.0, 0.1], [-1.0, 0.0, 0.0], [-1.0, 0.1, 0.0], [-1.0, 0.0, 0.1], [0.0, 0.0, 2.0], [0.0, 0.1, 2.0], [0.1, 0.0, 2.1]];
+        let verts = [
+            [1.0, 0.0, 0.0],
+            [1.0, 0.1, 0.0],
+            [1.0, 0.0, 0.1],
+            [-1.0, 0.0, 0.0],
+            [-1.0, 0.1, 0.0],
+            [-1.0, 0.0, 0.1],
+            [0.0, 0.0, 2.0],
+            [0.0, 0.1, 2.0],
+            [0.1, 0.0, 2.1],
+        ];
         let faces = [[0, 1, 2], [3, 4, 5], [6, 7, 8]];
         let cfg = StandinConfig { grid: 4, dim: 32, noise: 0.0, ..Default::default() };
         let e = StandinEmbedding::new(&verts, &faces, &cfg);
         let (w, h) = (8, 8);
         // Columns 0–1 face 1, 2–3 face 2, 4–5 face 3, 6–7 background (two colours by row).
         let ids: Vec<u16> = (0..w * h).map(|p| [1, 1, 2, 2, 3, 3, 0, 0][p % w]).collect();
-        let rgb: Vec<f32> = (0..w * h).flat_map(|p| if p / w < 4 { [0.9, 0.1, 0.1] } else { [0.1, 0.1, 0.9] }).collect();
+        let rgb: Vec<f32> =
+            (0..w * h).flat_map(|p| if p / w < 4 { [0.9, 0.1, 0.1] } else { [0.1, 0.1, 0.9] }).collect();
         let m = e.image(&rgb, &ids, w, h, 0);
         let cell = |c: usize| m.unit_cells()[c * 32..(c + 1) * 32].to_vec();
         let dist = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f32>();

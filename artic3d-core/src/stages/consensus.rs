@@ -87,7 +87,8 @@ fn disagreement(h: &PartDescriptors, psi: &[f32], known: &[bool], d: usize) -> f
     let (mut num, mut den) = (0f32, 0f32);
     for (b, &kn) in known.iter().enumerate() {
         if kn && h.weights[b] > 0.0 {
-            let e: f32 = h.feats[b * d..(b + 1) * d].iter().zip(&psi[b * d..(b + 1) * d]).map(|(a, c)| (a - c) * (a - c)).sum();
+            let e: f32 =
+                h.feats[b * d..(b + 1) * d].iter().zip(&psi[b * d..(b + 1) * d]).map(|(a, c)| (a - c) * (a - c)).sum();
             num += h.weights[b] * e;
             den += h.weights[b];
         }
@@ -117,7 +118,13 @@ fn average(choice: &[&PartDescriptors], nb: usize, d: usize) -> (Vec<f32>, Vec<b
 
 /// Chooses one hypothesis per image: `hyps[i]` and `ious[i]` list image `i`'s hypotheses
 /// and their silhouette IoUs; `weight` is the search's `feature_weight`.
-pub(crate) fn consensus(hyps: &[Vec<PartDescriptors>], ious: &[Vec<f64>], weight: f64, nb: usize, d: usize) -> Consensus {
+pub(crate) fn consensus(
+    hyps: &[Vec<PartDescriptors>],
+    ious: &[Vec<f64>],
+    weight: f64,
+    nb: usize,
+    d: usize,
+) -> Consensus {
     let n = hyps.len();
     let best_iou = |i: usize| (0..ious[i].len()).fold(0, |b, h| if ious[i][h] > ious[i][b] { h } else { b });
     let mut best: Option<(f64, Vec<usize>, Vec<f32>)> = None;
@@ -126,8 +133,10 @@ pub(crate) fn consensus(hyps: &[Vec<PartDescriptors>], ious: &[Vec<f64>], weight
         let (mut psi, mut known) = average(&[&hyps[r][chosen[r]]], nb, d);
         let mut score = f64::NEG_INFINITY;
         for _round in 0..5 {
-            let costs: Vec<Vec<f64>> =
-                hyps.iter().map(|hs| hs.iter().map(|h| f64::from(disagreement(h, &psi, &known, d))).collect()).collect();
+            let costs: Vec<Vec<f64>> = hyps
+                .iter()
+                .map(|hs| hs.iter().map(|h| f64::from(disagreement(h, &psi, &known, d))).collect())
+                .collect();
             let count = costs.iter().map(Vec::len).sum::<usize>().max(1);
             let mean = (costs.iter().flatten().sum::<f64>() / count as f64).max(1e-12);
             let mut total = 0.0;
@@ -158,8 +167,7 @@ pub(crate) fn consensus(hyps: &[Vec<PartDescriptors>], ious: &[Vec<f64>], weight
             }
         }
     }
-    let bone_clusters =
-        hist.iter().map(|h| (0..k).fold(0, |b, c| if h[c] > h[b] { c } else { b })).collect();
+    let bone_clusters = hist.iter().map(|h| (0..k).fold(0, |b, c| if h[c] > h[b] { c } else { b })).collect();
     Consensus { chosen, psi, bone_clusters }
 }
 
@@ -168,7 +176,11 @@ mod tests {
     use super::*;
 
     fn hyp(feats: &[f32]) -> PartDescriptors {
-        PartDescriptors { feats: feats.to_vec(), weights: vec![1.0, 1.0], clusters: vec![vec![1.0, 0.0], vec![0.0, 1.0]] }
+        PartDescriptors {
+            feats: feats.to_vec(),
+            weights: vec![1.0, 1.0],
+            clusters: vec![vec![1.0, 0.0], vec![0.0, 1.0]],
+        }
     }
 
     /// Two parts with descriptors 0 and 1: every image has the right hypothesis and its
@@ -178,7 +190,8 @@ mod tests {
     fn swapped_hypotheses_lose_to_the_consensus() {
         let n = 9;
         let hyps: Vec<Vec<PartDescriptors>> = (0..n).map(|_| vec![hyp(&[0.0, 1.0]), hyp(&[1.0, 0.0])]).collect();
-        let ious: Vec<Vec<f64>> = (0..n).map(|i| if i % 3 == 0 { vec![0.80, 0.81] } else { vec![0.81, 0.80] }).collect();
+        let ious: Vec<Vec<f64>> =
+            (0..n).map(|i| if i % 3 == 0 { vec![0.80, 0.81] } else { vec![0.81, 0.80] }).collect();
         let c = consensus(&hyps, &ious, 0.1, 2, 1);
         assert!(c.chosen.iter().all(|&h| h == 0), "{:?}", c.chosen);
         assert_eq!(c.psi, vec![0.0, 1.0]);

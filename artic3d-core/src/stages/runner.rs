@@ -12,9 +12,9 @@ use rand::Rng;
 use crate::config::{Loss, StageConfig};
 use crate::error::{CoreError, Result};
 use crate::model::{ArticulatedModel, sphere_tensor, to_screen};
+use crate::semantics::psi::{ema_update, part_feature_average};
 use crate::stages::report::{Progress, StageReport};
 use crate::stages::step::{StageData, Step};
-use crate::semantics::psi::{ema_update, part_feature_average};
 use crate::stages::subject::{RunContext, Subject};
 
 /// Re-centres the rest pose on the mean instance pose (spec §9.2 step 1).

@@ -182,8 +182,9 @@ pub(crate) fn search_initial_pose(job: &Job<'_>, semantic: &FeatureGrid) -> Resu
             // Every hypothesis' descriptors under its parts; the consensus picks per image.
             let descs = describe_parts(&model2, &ids2, &images2, refine.mesh_level, &obs.grid)?;
             let hyps: Vec<Vec<PartDescriptors>> = descs.chunks(H).map(<[PartDescriptors]>::to_vec).collect();
-            let ious: Vec<Vec<f64>> =
-                (0..n).map(|i| (i * H..(i + 1) * H).map(|k| mask_iou(&masks2[k], &obs.mask_values[i])).collect()).collect();
+            let ious: Vec<Vec<f64>> = (0..n)
+                .map(|i| (i * H..(i + 1) * H).map(|k| mask_iou(&masks2[k], &obs.mask_values[i])).collect())
+                .collect();
             let c = consensus(&hyps, &ious, s.feature_weight, skeleton.num_bones(), obs.grid.dim);
             winners = c.chosen.iter().enumerate().map(|(i, &h)| i * H + h).collect();
             agreed = Some(c);

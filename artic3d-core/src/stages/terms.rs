@@ -7,9 +7,9 @@ use candle_core::Tensor;
 use crate::config::Loss;
 use crate::error::{CoreError, Result};
 use crate::losses::{
-    FeatureGrid,
-    canonical_prior_loss, feature_loss, global_prior_loss, inflation_loss, instance_prior_loss, laplacian_loss,
-    normal_consistency_loss, part_center_loss, pose_prior_loss, shape_prior_loss, silhouette_loss, texture_init_loss, texture_loss,
+    FeatureGrid, canonical_prior_loss, feature_loss, global_prior_loss, inflation_loss, instance_prior_loss,
+    laplacian_loss, normal_consistency_loss, part_center_loss, pose_prior_loss, shape_prior_loss, silhouette_loss,
+    texture_init_loss, texture_loss,
 };
 use crate::mlp::{FIRST_INSTANCE_LAYER, MLP_LAYERS};
 use crate::model::vec3_rows;
@@ -130,14 +130,11 @@ fn part_cent(step: &Step<'_>) -> Result<Option<Tensor>> {
             avg[ci * nj + ch] += 0.5 / bones.len() as f32;
         }
     }
-    let avg = Tensor::from_vec(avg, (1, used.len(), nj), dev)?.broadcast_as((uv.dim(0)?, used.len(), nj))?.contiguous()?;
+    let avg =
+        Tensor::from_vec(avg, (1, used.len(), nj), dev)?.broadcast_as((uv.dim(0)?, used.len(), nj))?.contiguous()?;
     let centres = avg.matmul(&uv.contiguous()?)?;
-    let targets: Vec<f32> = step
-        .subject
-        .images()
-        .iter()
-        .flat_map(|&i| used.iter().flat_map(move |&c| grid.centres[i][c]))
-        .collect();
+    let targets: Vec<f32> =
+        step.subject.images().iter().flat_map(|&i| used.iter().flat_map(move |&c| grid.centres[i][c])).collect();
     let targets = Tensor::from_vec(targets, (uv.dim(0)?, used.len(), 3), dev)?;
     Ok(Some(part_center_loss(&centres, &targets)?))
 }

@@ -165,11 +165,8 @@ mod tests {
             truth.push(t);
             sal.push(s);
         }
-        let imgs: Vec<CellFeatures<'_>> = data
-            .iter()
-            .zip(&sal)
-            .map(|(c, s)| CellFeatures { h, w, dim, cells: c, saliency: Some(s) })
-            .collect();
+        let imgs: Vec<CellFeatures<'_>> =
+            data.iter().zip(&sal).map(|(c, s)| CellFeatures { h, w, dim, cells: c, saliency: Some(s) }).collect();
         let (fg, _, _) = cosegment(&imgs, &CosegConfig::default());
         for (got, want) in fg.iter().zip(&truth) {
             assert_eq!(&got.is_fg, want);

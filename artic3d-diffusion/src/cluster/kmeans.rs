@@ -89,7 +89,9 @@ impl KMeans {
 
     /// The nearest centroid of `point` and its squared distance (the first on ties).
     pub fn assign(&self, point: &[f32]) -> (usize, f32) {
-        (0..self.k()).map(|j| (j, d2(point, self.centroid(j)))).fold((0, f32::INFINITY), |b, c| if c.1 < b.1 { c } else { b })
+        (0..self.k())
+            .map(|j| (j, d2(point, self.centroid(j))))
+            .fold((0, f32::INFINITY), |b, c| if c.1 < b.1 { c } else { b })
     }
 }
 

@@ -29,7 +29,10 @@ fn jacobi(a: &mut [f64], n: usize) -> (Vec<f64>, Vec<f64>) {
         v[i * n + i] = 1.0;
     }
     for _sweep in 0..100 {
-        let off: f64 = (0..n).flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j))).map(|(i, j)| a[i * n + j].powi(2)).sum();
+        let off: f64 = (0..n)
+            .flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j)))
+            .map(|(i, j)| a[i * n + j].powi(2))
+            .sum();
         let diag: f64 = (0..n).map(|i| a[i * n + i].powi(2)).sum();
         if off <= 1e-24 * diag.max(1e-300) {
             break;
@@ -126,7 +129,8 @@ impl Pca {
                     }
                 }
             }
-            let norms: Vec<f64> = (0..p).map(|j| (0..dim).map(|r| next[r * p + j].powi(2)).sum::<f64>().sqrt()).collect();
+            let norms: Vec<f64> =
+                (0..p).map(|j| (0..dim).map(|r| next[r * p + j].powi(2)).sum::<f64>().sqrt()).collect();
             basis = next;
             orthonormalise(&mut basis, dim, p);
             let done = norms.iter().zip(&last).take(q).all(|(a, b)| (a - b).abs() <= 1e-10 * a.abs().max(1e-30));
@@ -157,7 +161,8 @@ impl Pca {
         let mut components = Vec::with_capacity(q * dim);
         let mut variances = Vec::with_capacity(q);
         for &e in order.iter().take(q) {
-            let mut dir: Vec<f64> = (0..dim).map(|r| (0..p).map(|k| basis[r * p + k] * vecs[k * p + e]).sum()).collect();
+            let mut dir: Vec<f64> =
+                (0..dim).map(|r| (0..p).map(|k| basis[r * p + k] * vecs[k * p + e]).sum()).collect();
             let big = dir.iter().copied().fold(0f64, |m, v| if v.abs() > m.abs() { v } else { m });
             if big < 0.0 {
                 dir.iter_mut().for_each(|v| *v = -*v);

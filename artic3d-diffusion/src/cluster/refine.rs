@@ -124,7 +124,9 @@ pub fn largest_blob(mask: &[f32], width: usize, height: usize) -> Vec<f32> {
     let keep: Vec<bool> = out.iter().map(|&v| v > 0.5).collect();
     let mut outside = vec![false; width * height];
     let mut stack: Vec<usize> = (0..width * height)
-        .filter(|&p| (p % width == 0 || p % width == width - 1 || p / width == 0 || p / width == height - 1) && !keep[p])
+        .filter(|&p| {
+            (p % width == 0 || p % width == width - 1 || p / width == 0 || p / width == height - 1) && !keep[p]
+        })
         .collect();
     stack.iter().for_each(|&p| outside[p] = true);
     while let Some(p) = stack.pop() {
@@ -175,9 +177,11 @@ mod tests {
     fn snaps_a_blocky_mask_to_the_image_edge() {
         let (wd, ht, cells) = (64usize, 64usize, 8usize);
         let inside = |x: f32, y: f32| (x - 30.0).powi(2) + (y - 33.0).powi(2) < 18.0f32.powi(2);
-        let truth: Vec<f32> =
-            (0..wd * ht).map(|k| if inside((k % wd) as f32 + 0.5, (k / wd) as f32 + 0.5) { 1.0 } else { 0.0 }).collect();
-        let rgb: Vec<f32> = truth.iter().flat_map(|&t| if t > 0.5 { [0.8, 0.5, 0.2] } else { [0.1, 0.2, 0.3] }).collect();
+        let truth: Vec<f32> = (0..wd * ht)
+            .map(|k| if inside((k % wd) as f32 + 0.5, (k / wd) as f32 + 0.5) { 1.0 } else { 0.0 })
+            .collect();
+        let rgb: Vec<f32> =
+            truth.iter().flat_map(|&t| if t > 0.5 { [0.8, 0.5, 0.2] } else { [0.1, 0.2, 0.3] }).collect();
         // The cell score: the disc's coverage of each cell.
         let score: Vec<f32> = (0..cells * cells)
             .map(|c| {
@@ -191,9 +195,8 @@ mod tests {
                 s / 64.0
             })
             .collect();
-        let blocky: Vec<f32> = (0..wd * ht)
-            .map(|k| if score[(k / wd / 8) * cells + (k % wd) / 8] > 0.5 { 1.0 } else { 0.0 })
-            .collect();
+        let blocky: Vec<f32> =
+            (0..wd * ht).map(|k| if score[(k / wd / 8) * cells + (k % wd) / 8] > 0.5 { 1.0 } else { 0.0 }).collect();
         let refined = refine_foreground(&score, cells, cells, &rgb, wd, ht, &RefineConfig::default());
         let iou = |m: &[f32]| {
             let i = m.iter().zip(&truth).filter(|(a, b)| **a > 0.5 && **b > 0.5).count() as f64;
