@@ -123,6 +123,32 @@ impl FeatureMap {
             .map_err(|e| CoreError::Safetensors { what: "feature map".into(), source: e })
     }
 
+    /// The map with `f × f` blocks of cells averaged, `f` the smallest integer that brings
+    /// both sides to at most `max_side` (itself when they already are). A per-pixel map of a
+    /// large photo would otherwise hold gigabytes; the pipeline samples a 64×64 grid per crop.
+    pub fn pooled(self, max_side: usize) -> Self {
+        let f = self.h.max(self.w).div_ceil(max_side.max(1));
+        if f <= 1 {
+            return self;
+        }
+        let (h, w) = (self.h.div_ceil(f), self.w.div_ceil(f));
+        let pool = |src: &[f32]| -> Vec<f32> {
+            let mut out = vec![0f32; h * w];
+            let mut n = vec![0f32; h * w];
+            for i in 0..self.h {
+                for j in 0..self.w {
+                    out[(i / f) * w + j / f] += src[i * self.w + j];
+                    n[(i / f) * w + j / f] += 1.0;
+                }
+            }
+            out.iter().zip(&n).map(|(s, n)| s / n.max(1.0)).collect()
+        };
+        let p = self.h * self.w;
+        let features = (0..self.dim).flat_map(|k| pool(&self.features[k * p..(k + 1) * p])).collect();
+        let saliency = self.saliency.as_deref().map(pool);
+        Self { dim: self.dim, h, w, features, saliency }
+    }
+
     /// `[h · w · D]` the descriptors cell-major, each divided by its L2 norm (DINO keys are
     /// unit vectors already; other sources are brought to the same scale).
     pub fn unit_cells(&self) -> Vec<f32> {
@@ -172,7 +198,11 @@ pub fn feature_path(dir: &Path, name: &str) -> PathBuf {
     dir.join(format!("{name}.safetensors"))
 }
 
-/// Reads the feature file of every name from `dir`.
+/// Feature maps finer than this many cells a side are pooled on reading.
+pub const MAX_GRID_SIDE: usize = 128;
+
+/// Reads the feature file of every name from `dir` (maps finer than [`MAX_GRID_SIDE`] cells
+/// a side are pooled to it).
 ///
 /// # Errors
 /// [`CoreError::MissingFeatures`] for an image without a file; [`CoreError::FeatureFile`]
@@ -184,7 +214,7 @@ pub fn read_feature_dir(dir: &Path, names: &[String]) -> Result<Vec<FeatureMap>>
         if !path.is_file() {
             return Err(CoreError::MissingFeatures { path, name: name.clone() });
         }
-        let map = FeatureMap::read(&path)?;
+        let map = FeatureMap::read(&path)?.pooled(MAX_GRID_SIDE);
         if let Some(first) = out.first() {
             if first.dim != map.dim {
                 return Err(bad(&path, format!("has D = {}, but {} has D = {}", map.dim, names[0], first.dim)));
@@ -250,6 +280,11 @@ mod tests {
         assert_eq!(s[2].as_deref(), Some(&[3.0, 0.0][..]));
         assert!(s[6].is_none(), "row 2 lies below the image");
         let u = m.unit_cells();
+        // Pooling 2×2 blocks of a 4×6 map gives a 2×3 map of block means.
+        let big = FeatureMap { dim: 1, h: 4, w: 6, features: (0..24).map(|v| v as f32).collect(), saliency: None };
+        let p = big.pooled(3);
+        assert_eq!((p.h, p.w), (2, 3));
+        assert_eq!(p.features, vec![3.5, 5.5, 7.5, 15.5, 17.5, 19.5]);
         assert!((u[0] - 1.0).abs() < 1e-6 && (u[11] - 1.0 / 37f32.sqrt()).abs() < 1e-6);
     }
 }
