@@ -7,7 +7,9 @@
 //! cargo run --release -p artic3d-diffusion --example bench_dino -- --case single1024 --chunk 512
 //! ```
 //!
-//! Each case runs in a child process of this binary (one warm-up, then `--runs` timed runs), so
+//! Options: `--runs N` (3), `--warmup 0|1` (1), `--chunk Q` (queries per attention chunk; default
+//! the model's per-input choice), `--case NAME`.
+//! Each case runs in a child process of this binary (the warm-up, then `--runs` timed runs), so
 //! its peak memory (`VmHWM` of `/proc/self/status`, read by the child) is that case's alone.
 
 use std::collections::HashMap;
@@ -60,13 +62,21 @@ fn peak_rss_mib() -> f64 {
         .map_or(f64::NAN, |kb| kb / 1024.0)
 }
 
+/// User + system CPU seconds of this process so far (`/proc/self/stat`, 100 ticks a second).
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let fields: Vec<&str> = stat.rsplit_once(')').map_or("", |(_, r)| r).split_whitespace().collect();
+    let tick = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
+    (tick(11) + tick(12)) / 100.0
+}
+
 fn image(size: u32) -> image::DynamicImage {
     image::DynamicImage::ImageRgb8(image::RgbImage::from_fn(size, size, |x, y| {
         image::Rgb([(x % 256) as u8, (y % 256) as u8, ((x * y) % 256) as u8])
     }))
 }
 
-fn child(case: &str, runs: usize, chunk: Option<usize>) -> anyhow_free::Result<()> {
+fn child(case: &str, runs: usize, warmup: usize, chunk: Option<usize>) -> anyhow_free::Result<()> {
     let dino = model(chunk)?;
     let (img, mode) = match case {
         "standard512" => (image(512), ExtractMode::Standard),
@@ -75,23 +85,29 @@ fn child(case: &str, runs: usize, chunk: Option<usize>) -> anyhow_free::Result<(
         other => return Err(format!("unknown case {other}").into()),
     };
     let mut walls = Vec::new();
-    for i in 0..=runs {
-        let t0 = Instant::now();
+    let mut cpus = Vec::new();
+    for i in (1 - warmup.min(1))..=runs {
+        let (t0, c0) = (Instant::now(), cpu_seconds());
         let f = dino.extract(&img, mode)?;
         let wall = t0.elapsed().as_secs_f64();
+        let cpu = cpu_seconds() - c0;
         if !f.saliency.iter().all(|s| s.is_finite()) {
             return Err("non-finite saliency".into());
         }
-        eprintln!("{case} {} {wall:.3} s ({}×{} patches)", if i == 0 { "warm-up" } else { "run" }, f.h, f.w);
+        let what = if i == 0 { "warm-up" } else { "run" };
+        eprintln!("{case} {what} {wall:.3} s wall, {cpu:.2} s CPU ({}×{} patches)", f.h, f.w);
         if i > 0 {
             walls.push(wall);
+            cpus.push(cpu);
         }
     }
     walls.sort_by(f64::total_cmp);
+    cpus.sort_by(f64::total_cmp);
     let median = walls[walls.len() / 2];
+    let cpu = cpus[cpus.len() / 2];
     let list: Vec<String> = walls.iter().map(|w| format!("{w:.2}")).collect();
     println!(
-        "RESULT {case} median={median:.3} min={:.3} runs={} peak_mib={:.0} chunk={}",
+        "RESULT {case} median={median:.3} min={:.3} runs={} cpu={cpu:.2} peak_mib={:.0} chunk={:?}",
         walls[0],
         list.join(","),
         peak_rss_mib(),
@@ -105,8 +121,9 @@ fn main() -> anyhow_free::Result<()> {
     let flag = |name: &str| args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).cloned();
     let runs: usize = flag("--runs").map_or(Ok(3), |r| r.parse())?;
     let chunk: Option<usize> = flag("--chunk").map(|c| c.parse()).transpose()?;
+    let warmup: usize = flag("--warmup").map_or(Ok(1), |w| w.parse())?;
     if let Some(case) = flag("--child") {
-        return child(&case, runs.max(1), chunk);
+        return child(&case, runs.max(1), warmup, chunk);
     }
     let only = flag("--case");
     let exe = std::env::current_exe()?;
@@ -115,11 +132,11 @@ fn main() -> anyhow_free::Result<()> {
         rayon_threads()
     );
     println!();
-    println!("| case | what | median s | min s | runs s | peak RSS MiB |");
-    println!("|---|---|---|---|---|---|");
+    println!("| case | what | median s | min s | runs s | median CPU s | peak RSS MiB |");
+    println!("|---|---|---|---|---|---|---|");
     for (case, what) in CASES.iter().filter(|(c, _)| only.as_deref().is_none_or(|o| o == *c)) {
         let mut cmd = Command::new(&exe);
-        cmd.args(["--child", case, "--runs", &runs.to_string()]);
+        cmd.args(["--child", case, "--runs", &runs.to_string(), "--warmup", &warmup.to_string()]);
         if let Some(c) = chunk {
             cmd.args(["--chunk", &c.to_string()]);
         }
@@ -127,12 +144,13 @@ fn main() -> anyhow_free::Result<()> {
         eprint!("{}", String::from_utf8_lossy(&out.stderr));
         let stdout = String::from_utf8_lossy(&out.stdout);
         let Some(line) = stdout.lines().find(|l| l.starts_with("RESULT")) else {
-            println!("| {case} | {what} | failed ({}) | | | |", out.status);
+            println!("| {case} | {what} | failed ({}) | | | | |", out.status);
             continue;
         };
         let kv: HashMap<&str, &str> = line.split_whitespace().filter_map(|w| w.split_once('=')).collect();
         let get = |k: &str| kv.get(k).copied().unwrap_or("?");
-        println!("| {case} | {what} | {} | {} | {} | {} |", get("median"), get("min"), get("runs"), get("peak_mib"));
+        let cells = ["median", "min", "runs", "cpu", "peak_mib"].map(get);
+        println!("| {case} | {what} | {} |", cells.join(" | "));
     }
     Ok(())
 }

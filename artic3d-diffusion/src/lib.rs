@@ -1,11 +1,20 @@
 //! Pretrained networks for artic3d on [Candle](https://github.com/huggingface/candle), loaded
-//! from local safetensors files in the Hugging Face layout (no network access).
+//! from local safetensors files (no network access).
 //!
-//! What works today: **CLIP** ([`Clip`], [`ClipVisionModel`], [`ClipTextModel`],
-//! [`ClipTokenizer`]) — checked against transformers on the random-weight parity fixtures —
-//! used by `artic3d eval` for the paper's CLIP similarity. Stable Diffusion 2.1-base, DINO
-//! ViT-S/8 / DINOv2 and the DASS / T-DASS priors are not implemented yet (see the project
-//! issues).
+//! What works today:
+//! - **CLIP** ([`Clip`], [`ClipVisionModel`], [`ClipTextModel`], [`ClipTokenizer`]) — checked
+//!   against transformers on the random-weight parity fixtures — used by `artic3d eval` for the
+//!   paper's CLIP similarity.
+//! - **DINO** ViT-S/8 and **DINOv2** ([`DinoModel`], [`DinoExtractor`]): the transformer in the
+//!   Hugging Face (`facebook/dino-vits8`, `facebook/dinov2-small`) or torch.hub naming, both
+//!   position-interpolation rules, attention over query chunks (16,384 tokens in well under
+//!   2 GB), and ARTIC3D's extractor — the last block's key facet as dense features and the CLS
+//!   attention of heads {0, 2, 4, 5} as saliency, at 512² or as four 512² quadrants of a 1024²
+//!   image (method spec §2.3). Checked against transformers on the parity fixtures
+//!   (`vit_dino`, with and without torch.hub's interpolation; `dinov2`).
+//!
+//! Stable Diffusion 2.1-base and the DASS / T-DASS priors are not implemented yet (see the
+//! project issues).
 //!
 //! ```no_run
 //! use artic3d_diffusion::{Clip, cosine_similarities};
@@ -13,6 +22,14 @@
 //! let img = image::open("render.png").unwrap().to_rgb8();
 //! let sims = cosine_similarities(&clip.embed_images(&[img])?, &clip.embed_texts(&["A photo of a fox"])?)?;
 //! println!("image–text similarity {:.3}", sims[0][0]);
+//! # Ok::<(), artic3d_diffusion::DiffusionError>(())
+//! ```
+//!
+//! ```no_run
+//! use artic3d_diffusion::{DinoExtractor, ExtractMode};
+//! let dino = DinoExtractor::load("weights/dino-vits8".as_ref(), &candle_core::Device::Cpu)?;
+//! let f = dino.extract(&image::open("fox.png").unwrap(), ExtractMode::HighRes)?;
+//! println!("{}×{} patches of {} channels", f.h, f.w, f.dim);
 //! # Ok::<(), artic3d_diffusion::DiffusionError>(())
 //! ```
 #![deny(missing_docs)]
@@ -28,7 +45,7 @@ pub use clip::preprocess::{CLIP_MEAN, CLIP_STD, clip_pixel_values};
 pub use clip::text::{ClipTextModel, ClipTextOutput};
 pub use clip::tokenizer::{ClipPadding, ClipTokenizer, END_OF_TEXT, START_OF_TEXT};
 pub use clip::vision::{ClipVisionModel, ClipVisionOutput};
-pub use dino::attention::DEFAULT_ATTENTION_CHUNK;
+pub use dino::attention::{DEFAULT_ATTENTION_BUDGET, attention_chunk};
 pub use dino::config::{DinoConfig, DinoVariant};
 pub use dino::extractor::{DinoExtractor, DinoFeatures, ExtractMode, SALIENCY_HEADS, default_saliency_heads};
 pub use dino::interpolate::PosInterpolation;

@@ -9,8 +9,20 @@ use rayon::prelude::*;
 
 use crate::error::Result;
 
-/// Default query-chunk size (measured on the 2-core benchmark machine; see `docs/notes/dino.md`).
-pub const DEFAULT_ATTENTION_CHUNK: usize = 1024;
+/// Default budget for one chunk's score block, in bytes: 24 MiB stays under glibc's largest
+/// mmap threshold (32 MiB), so the block is reused from the heap instead of being mapped and
+/// page-faulted in afresh for every chunk (see `docs/notes/dino.md`).
+pub const DEFAULT_ATTENTION_BUDGET: usize = 24 << 20;
+
+/// Queries per chunk for a `[batch, heads, tokens, tokens]` attention: `chunk` when given, else
+/// as many as fit [`DEFAULT_ATTENTION_BUDGET`] (between 16 and 1024; 256 at 4,097 tokens and
+/// 6 heads, 64 at 16,385 tokens).
+pub fn attention_chunk(batch: usize, heads: usize, tokens: usize, chunk: Option<usize>) -> usize {
+    match chunk {
+        Some(c) => c.max(1),
+        None => (DEFAULT_ATTENTION_BUDGET / (4 * batch * heads * tokens).max(1)).clamp(16, 1024),
+    }
+}
 
 /// What one attention call returns.
 pub(crate) struct AttentionOutput {
@@ -74,28 +86,56 @@ impl candle_core::InplaceOp1 for SoftmaxRows {
             candle_core::bail!("dino softmax: contiguous scores only")
         };
         let dim = layout.dims().last().copied().unwrap_or(1).max(1);
-        data[start..end].par_chunks_mut(dim).for_each(softmax_row);
+        // Several rows per task; each task runs with the best instruction set the CPU has
+        // (pulp's safe runtime dispatch, e.g. AVX2 + FMA), so the loops below vectorise wider
+        // than the SSE2 baseline the crate is compiled for.
+        let rows = (16_384 / dim).max(1);
+        let arch = pulp::Arch::new();
+        data[start..end].par_chunks_mut(dim * rows).for_each(|block| arch.dispatch(SoftmaxBlock { block, dim }));
         Ok(())
+    }
+}
+
+struct SoftmaxBlock<'a> {
+    block: &'a mut [f32],
+    dim: usize,
+}
+
+impl pulp::WithSimd for SoftmaxBlock<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        // A plain loop (not `for_each`, whose `fold` LLVM may outline), so that `softmax_row`
+        // is inlined into this function and compiled with its instruction set.
+        let mut rest = self.block;
+        while !rest.is_empty() {
+            let (row, tail) = rest.split_at_mut(self.dim.min(rest.len()));
+            softmax_row(row);
+            rest = tail;
+        }
     }
 }
 
 const LANES: usize = 8;
 
 /// Softmax of one row in place.
+#[inline(always)]
 pub(crate) fn softmax_row(row: &mut [f32]) {
     let mut lanes = [f32::NEG_INFINITY; LANES];
     let mut chunks = row.chunks_exact(LANES);
     for c in &mut chunks {
         for l in 0..LANES {
-            lanes[l] = lanes[l].max(c[l]);
+            // A select rather than `f32::max`, so the loop vectorises (NaN is caught below).
+            lanes[l] = if c[l] > lanes[l] { c[l] } else { lanes[l] };
         }
     }
-    let mut max = chunks.remainder().iter().fold(f32::NEG_INFINITY, |m, &x| m.max(x));
-    max = lanes.iter().fold(max, |m, &x| m.max(x));
+    let max = chunks.remainder().iter().fold(f32::NEG_INFINITY, |m, &x| m.max(x));
+    let max = lanes.iter().fold(max, |m, &x| m.max(x));
     if !max.is_finite() {
-        // All −∞ (or NaN): leave a uniform or NaN row, as a reference softmax would.
+        // All −∞: uniform; +∞: NaN. (A NaN input gives a NaN sum below, so a NaN row.)
         let n = row.len() as f32;
-        row.iter_mut().for_each(|x| *x = if max.is_nan() { f32::NAN } else { 1.0 / n });
+        row.iter_mut().for_each(|x| *x = if max == f32::NEG_INFINITY { 1.0 / n } else { f32::NAN });
         return;
     }
     let mut sums = [0.0f32; LANES];
@@ -114,7 +154,9 @@ pub(crate) fn softmax_row(row: &mut [f32]) {
     }
     sum += sums.iter().sum::<f32>();
     let inv = 1.0 / sum;
-    row.iter_mut().for_each(|x| *x *= inv);
+    for x in row.iter_mut() {
+        *x *= inv;
+    }
 }
 
 /// `e^x` for `x ≤ 0` (inputs below −80 give e^−80 ≈ 2e−35, nothing next to the row maximum's 1):
@@ -126,11 +168,15 @@ fn exp_nonpositive(x: f32) -> f32 {
     const LN2_HI: f32 = 0.693_145_75;
     const LN2_LO: f32 = 1.428_606_8e-6;
     const ROUND: f32 = 12_582_912.0; // 1.5 · 2^23: adding and subtracting it rounds to an integer
-    let x = x.max(-80.0);
-    let n = (x * LOG2E + ROUND) - ROUND;
+    let x = if x < -80.0 { -80.0 } else { x };
+    // t's low mantissa bits hold n = round(x·log2 e) (|n| ≤ 116), read back without a float → int
+    // conversion so the whole function stays in vector registers.
+    let t = x * LOG2E + ROUND;
+    let n = t - ROUND;
     let r = x - n * LN2_HI - n * LN2_LO;
     let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
-    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    let biased = t.to_bits().wrapping_sub(ROUND.to_bits()).wrapping_add(127);
+    let scale = f32::from_bits(biased << 23);
     p * scale
 }
 

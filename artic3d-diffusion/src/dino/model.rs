@@ -5,7 +5,7 @@
 use candle_core::{D, DType, IndexOp, Tensor};
 use candle_nn::{LayerNorm, LayerNormConfig, Module};
 
-use crate::dino::attention::{DEFAULT_ATTENTION_CHUNK, chunked_attention};
+use crate::dino::attention::{attention_chunk, chunked_attention};
 use crate::dino::config::{DinoConfig, DinoVariant};
 use crate::dino::interpolate::{PosInterpolation, interpolate_positions};
 use crate::dino::names::{DinoNaming, Qkv};
@@ -77,7 +77,7 @@ pub struct DinoModel {
     patch_bias: Tensor,
     blocks: Vec<Block>,
     norm: LayerNorm,
-    chunk: usize,
+    chunk: Option<usize>,
 }
 
 fn layer_norm(w: &Weights, prefix: &str, d: usize, eps: f64) -> Result<LayerNorm> {
@@ -158,17 +158,7 @@ impl DinoModel {
             });
         }
         let norm = layer_norm(weights, naming.final_norm(), d, eps)?;
-        Ok(Self {
-            config,
-            naming,
-            cls_token,
-            positions,
-            patch_weight_t,
-            patch_bias,
-            blocks,
-            norm,
-            chunk: DEFAULT_ATTENTION_CHUNK,
-        })
+        Ok(Self { config, naming, cls_token, positions, patch_weight_t, patch_bias, blocks, norm, chunk: None })
     }
 
     /// The configuration.
@@ -190,15 +180,16 @@ impl DinoModel {
         }
     }
 
-    /// Queries per attention chunk (default [`DEFAULT_ATTENTION_CHUNK`]); the attention holds
-    /// `B·heads·chunk·T` floats at a time.
-    pub fn attention_chunk(&self) -> usize {
+    /// The fixed number of queries per attention chunk, or `None` (the default) for a size
+    /// chosen per input by [`crate::dino::attention::attention_chunk`]; the attention holds
+    /// `B·heads·chunk·T` scores at a time.
+    pub fn attention_chunk(&self) -> Option<usize> {
         self.chunk
     }
 
-    /// Sets the attention chunk (values below 1 mean 1).
-    pub fn set_attention_chunk(&mut self, chunk: usize) {
-        self.chunk = chunk.max(1);
+    /// Fixes the attention chunk (values below 1 mean 1), or `None` for the per-input default.
+    pub fn set_attention_chunk(&mut self, chunk: impl Into<Option<usize>>) {
+        self.chunk = chunk.into().map(|c| c.max(1));
     }
 
     /// Runs the model on normalised pixels `[B, C, H, W]`; H and W need not be multiples of the
@@ -258,7 +249,8 @@ impl DinoModel {
         let q = (qkv.i(0)? * (1.0 / (hd as f64).sqrt()))?.contiguous()?;
         let k = qkv.i(1)?.contiguous()?;
         let v = qkv.i(2)?.contiguous()?;
-        let att = chunked_attention(&q, &k, &v, self.chunk, hooks.is_some())?;
+        let chunk = attention_chunk(b, heads, t, self.chunk);
+        let att = chunked_attention(&q, &k, &v, chunk, hooks.is_some())?;
         if let Some((keys, cls)) = hooks {
             *keys = Some(k);
             *cls = att.cls_attention;
