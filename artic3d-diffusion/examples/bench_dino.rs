@@ -128,7 +128,7 @@ fn main() -> anyhow_free::Result<()> {
     let only = flag("--case");
     let exe = std::env::current_exe()?;
     println!(
-        "DINO ViT-S/8 (random weights, f32), {} rayon threads, median of {runs} runs after one warm-up",
+        "DINO ViT-S/8 (random weights, f32), {} rayon threads, median of {runs} runs after {warmup} warm-up run(s)",
         rayon_threads()
     );
     println!();

@@ -2,7 +2,8 @@
 //! held: for each chunk of `C` queries, one batched matmul over all heads gives the
 //! `[B, H, C, T]` scores, an in-place row softmax turns them into probabilities, and a second
 //! batched matmul gives the chunk's output. Peak attention memory is `B·H·C·T` floats instead
-//! of `B·H·T²` (at 16,385 tokens, 6 heads and C = 1024: 0.4 GB instead of 6.4 GB).
+//! of `B·H·T²`: by default C is chosen so that block is at most 24 MiB (C = 63 at 16,385 tokens
+//! and 6 heads, where the full matrices would take 6.4 GB).
 
 use candle_core::{CpuStorage, Layout, Tensor};
 use rayon::prelude::*;
@@ -15,8 +16,8 @@ use crate::error::Result;
 pub const DEFAULT_ATTENTION_BUDGET: usize = 24 << 20;
 
 /// Queries per chunk for a `[batch, heads, tokens, tokens]` attention: `chunk` when given, else
-/// as many as fit [`DEFAULT_ATTENTION_BUDGET`] (between 16 and 1024; 256 at 4,097 tokens and
-/// 6 heads, 64 at 16,385 tokens).
+/// as many as fit [`DEFAULT_ATTENTION_BUDGET`] (between 16 and 1024; 255 at 4,097 tokens and
+/// 6 heads, 63 at 16,385 tokens).
 pub fn attention_chunk(batch: usize, heads: usize, tokens: usize, chunk: Option<usize>) -> usize {
     match chunk {
         Some(c) => c.max(1),
