@@ -170,10 +170,10 @@ fn feature_loss_matches_a_brute_force_chamfer() {
         .collect();
     let uv = [[0.31, 0.27], [0.52, 0.41], [0.93, 0.12], [0.05, 0.66]];
     let flat: Vec<f64> = uv.iter().flatten().copied().collect();
-    // Masks only (d = 0, the k-d tree path) and with 2-d features (the brute-force path).
+    // Masks only (d = 0, one k-d tree) and with 2-d features (per-part trees and ring search).
     let masks_only = FeatureGrid::from_masks(hw, vec![mask.clone()]);
     let feats: Vec<f32> = (0..hw * hw * 2).map(|i| ((i * 7) % 5) as f32 * 0.2).collect();
-    let with_feats = FeatureGrid { hw, dim: 2, masks: vec![mask], features: vec![feats] };
+    let with_feats = FeatureGrid { dim: 2, features: vec![feats], ..FeatureGrid::from_masks(hw, vec![mask]) };
     let part_feats = [0.3f32, 0.1, 0.6, 0.8];
     for (grid, pf) in [(&masks_only, &[][..]), (&with_feats, &part_feats[..])] {
         let x = var(&flat, &[1, 4, 2]);

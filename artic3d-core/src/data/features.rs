@@ -215,10 +215,10 @@ pub fn read_feature_dir(dir: &Path, names: &[String]) -> Result<Vec<FeatureMap>>
             return Err(CoreError::MissingFeatures { path, name: name.clone() });
         }
         let map = FeatureMap::read(&path)?.pooled(MAX_GRID_SIDE);
-        if let Some(first) = out.first() {
-            if first.dim != map.dim {
-                return Err(bad(&path, format!("has D = {}, but {} has D = {}", map.dim, names[0], first.dim)));
-            }
+        if let Some(first) = out.first()
+            && first.dim != map.dim
+        {
+            return Err(bad(&path, format!("has D = {}, but {} has D = {}", map.dim, names[0], first.dim)));
         }
         out.push(map);
     }

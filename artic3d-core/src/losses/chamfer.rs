@@ -143,7 +143,7 @@ impl FeatureGrid {
 
     /// Number of part clusters (0 without features).
     pub fn clusters(&self) -> usize {
-        if self.dim == 0 { 0 } else { self.centroids.len() / self.dim }
+        self.centroids.len().checked_div(self.dim).unwrap_or(0)
     }
 
     /// The cell-major features of image `i` at cell `p`.

@@ -55,10 +55,11 @@ pub(crate) fn describe_parts(
                 for (a, &f) in feats[b * d..(b + 1) * d].iter_mut().zip(grid.feature(img, p)) {
                     *a += f;
                 }
-                if let Some(&c) = grid.labels[img].get(p) {
-                    if c > 0 && (c as usize) <= k {
-                        clusters[b][c as usize - 1] += 1.0;
-                    }
+                if let Some(&c) = grid.labels[img].get(p)
+                    && c > 0
+                    && (c as usize) <= k
+                {
+                    clusters[b][c as usize - 1] += 1.0;
                 }
             }
             for b in 0..nb {

@@ -53,7 +53,7 @@ impl KMeans {
     /// Clusters `points` (`[n · dim]`, row-major). With fewer distinct points than `k` some
     /// centroids coincide; with no points the result has no centroids.
     pub fn fit(points: &[f32], dim: usize, cfg: &KMeansConfig) -> Self {
-        let n = if dim == 0 { 0 } else { points.len() / dim };
+        let n = points.len().checked_div(dim).unwrap_or(0);
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         if n == 0 || cfg.k == 0 {
             return Self { dim, centroids: Vec::new(), inertia: 0.0 };
@@ -79,7 +79,7 @@ impl KMeans {
 
     /// Number of clusters.
     pub fn k(&self) -> usize {
-        if self.dim == 0 { 0 } else { self.centroids.len() / self.dim }
+        self.centroids.len().checked_div(self.dim).unwrap_or(0)
     }
 
     /// Centroid `j`.

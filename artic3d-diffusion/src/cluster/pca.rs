@@ -99,7 +99,7 @@ impl Pca {
     /// # Errors
     /// Tensor errors (the covariance is one Candle matmul).
     pub fn fit(points: &[f32], dim: usize, q: usize) -> Result<Self> {
-        let n = if dim == 0 { 0 } else { points.len() / dim };
+        let n = points.len().checked_div(dim).unwrap_or(0);
         let q = q.min(dim);
         let mut mean = vec![0f64; dim];
         for i in 0..n {
