@@ -20,6 +20,9 @@ pub struct SemanticsConfig {
     pub coseg: CosegConfig,
     /// The edge-aware refinement of the estimated foreground (stands in for the dense CRF).
     pub refine: RefineConfig,
+    /// Keep only the largest blob of an estimated mask, with its interior holes filled (one
+    /// animal per photo).
+    pub largest_blob: bool,
 }
 
 impl Default for SemanticsConfig {
@@ -29,6 +32,7 @@ impl Default for SemanticsConfig {
             clusters: KMeansConfig::default(),
             coseg: CosegConfig::default(),
             refine: RefineConfig::default(),
+            largest_blob: true,
         }
     }
 }

@@ -1,8 +1,10 @@
 //! Foreground masks from descriptors, for collections given without masks (spec §2.6):
 //! co-segmentation over the whole collection on the feature cells, then the edge-aware
-//! refinement at the photo's resolution.
+//! refinement at the photo's resolution, and (one animal per photo) the largest blob with
+//! its holes filled.
 
 use artic3d_diffusion::{CellFeatures, cosegment, refine_foreground};
+use artic3d_skeleton::discover::{LabelMask, fill_small_holes};
 
 use crate::data::ImageSet;
 use crate::error::{CoreError, Result};
@@ -30,7 +32,19 @@ pub fn estimate_masks(inputs: &ImageSet, cfg: &SemanticsConfig) -> Result<Vec<Ve
         .zip(&fg)
         .map(|((img, m), f)| {
             let (w, h) = (img.width as usize, img.height as usize);
-            let mask = refine_foreground(&f.score, m.h, m.w, &img.rgb, w, h, &cfg.refine);
+            let mut mask = refine_foreground(&f.score, m.h, m.w, &img.rgb, w, h, &cfg.refine);
+            if cfg.largest_blob {
+                // One animal: its largest blob, with every hole that does not reach the border filled.
+                let lm = LabelMask {
+                    name: img.name.clone(),
+                    width: w,
+                    height: h,
+                    labels: mask.iter().map(|&v| u8::from(v > 0.5)).collect(),
+                };
+                let (blob, _) = lm.largest_component();
+                let filled = fill_small_holes(&blob, w * h);
+                mask = filled.labels.iter().map(|&l| if l > 0 { 1.0 } else { 0.0 }).collect();
+            }
             if mask.iter().all(|&v| v <= 0.0) {
                 return Err(CoreError::Input(format!(
                     "{}: co-segmentation found no foreground (give a mask for this image)",

@@ -14,13 +14,11 @@ pub struct RefineConfig {
     pub radius_cells: f32,
     /// Regularisation ε of the guided filter (luminance in [0, 1]).
     pub eps: f32,
-    /// Keep only the largest blob and fill its holes.
-    pub largest_blob: bool,
 }
 
 impl Default for RefineConfig {
     fn default() -> Self {
-        Self { radius_cells: 1.0, eps: 1e-3, largest_blob: true }
+        Self { radius_cells: 1.0, eps: 1e-3 }
     }
 }
 
@@ -81,72 +79,6 @@ pub fn guided_filter(guide: &[f32], p: &[f32], width: usize, height: usize, r: u
     (0..width * height).map(|k| ma[k] * guide[k] + mb[k]).collect()
 }
 
-/// The largest 4-connected blob of `mask > ½`, with the holes that do not touch the border
-/// filled.
-pub fn largest_blob(mask: &[f32], width: usize, height: usize) -> Vec<f32> {
-    let fg: Vec<bool> = mask.iter().map(|&v| v > 0.5).collect();
-    let label = |want: bool, seeds: &mut dyn Iterator<Item = usize>| -> Vec<Vec<usize>> {
-        let mut seen = vec![false; width * height];
-        let mut blobs = Vec::new();
-        for s in seeds {
-            if seen[s] || fg[s] != want {
-                continue;
-            }
-            let mut blob = vec![s];
-            seen[s] = true;
-            let mut k = 0;
-            while k < blob.len() {
-                let p = blob[k];
-                k += 1;
-                let (x, y) = (p % width, p / width);
-                let nb = [
-                    (x > 0).then(|| p - 1),
-                    (x + 1 < width).then(|| p + 1),
-                    (y > 0).then(|| p - width),
-                    (y + 1 < height).then(|| p + width),
-                ];
-                for q in nb.into_iter().flatten() {
-                    if !seen[q] && fg[q] == want {
-                        seen[q] = true;
-                        blob.push(q);
-                    }
-                }
-            }
-            blobs.push(blob);
-        }
-        blobs
-    };
-    let blobs = label(true, &mut (0..width * height));
-    let Some(big) = blobs.iter().max_by_key(|b| b.len()) else { return vec![0.0; width * height] };
-    let mut out = vec![0f32; width * height];
-    big.iter().for_each(|&p| out[p] = 1.0);
-    // Background reachable from the border stays background; every other pixel is filled.
-    let keep: Vec<bool> = out.iter().map(|&v| v > 0.5).collect();
-    let mut outside = vec![false; width * height];
-    let mut stack: Vec<usize> = (0..width * height)
-        .filter(|&p| {
-            (p % width == 0 || p % width == width - 1 || p / width == 0 || p / width == height - 1) && !keep[p]
-        })
-        .collect();
-    stack.iter().for_each(|&p| outside[p] = true);
-    while let Some(p) = stack.pop() {
-        let (x, y) = (p % width, p / width);
-        let nb = [
-            (x > 0).then(|| p - 1),
-            (x + 1 < width).then(|| p + 1),
-            (y > 0).then(|| p - width),
-            (y + 1 < height).then(|| p + width),
-        ];
-        for q in nb.into_iter().flatten() {
-            if !outside[q] && !keep[q] {
-                outside[q] = true;
-                stack.push(q);
-            }
-        }
-    }
-    outside.iter().map(|&o| if o { 0.0 } else { 1.0 }).collect()
-}
-
 /// A pixel mask (`1` = foreground) of a `width × height` image with row-major RGB in [0, 1]
 /// from an `h × w` cell score.
 pub fn refine_foreground(
@@ -163,8 +95,7 @@ pub fn refine_foreground(
     let cell = (width as f32 / w as f32).max(height as f32 / h as f32);
     let r = ((cfg.radius_cells * cell).round() as usize).max(1);
     let q = guided_filter(&guide, &up, width, height, r, cfg.eps);
-    let m: Vec<f32> = q.iter().map(|&v| if v > 0.5 { 1.0 } else { 0.0 }).collect();
-    if cfg.largest_blob { largest_blob(&m, width, height) } else { m }
+    q.iter().map(|&v| if v > 0.5 { 1.0 } else { 0.0 }).collect()
 }
 
 #[cfg(test)]
@@ -205,22 +136,5 @@ mod tests {
         };
         assert!(iou(&refined) > 0.95, "refined IoU {}", iou(&refined));
         assert!(iou(&refined) > iou(&blocky) + 0.02, "refined {} vs blocky {}", iou(&refined), iou(&blocky));
-    }
-
-    #[test]
-    fn keeps_the_largest_blob_and_fills_holes() {
-        let (w, h) = (10, 10);
-        let mut m = vec![0f32; w * h];
-        for y in 1..7 {
-            for x in 1..7 {
-                m[y * w + x] = 1.0;
-            }
-        }
-        m[3 * w + 3] = 0.0; // a hole
-        m[9 * w + 9] = 1.0; // a speck
-        let out = largest_blob(&m, w, h);
-        assert_eq!(out[3 * w + 3], 1.0);
-        assert_eq!(out[9 * w + 9], 0.0);
-        assert_eq!(out.iter().sum::<f32>(), 36.0);
     }
 }
