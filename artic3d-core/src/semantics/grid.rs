@@ -2,6 +2,7 @@
 //! reduced by PCA (spec §2.8) and clustered into parts (spec §2.7).
 
 use artic3d_diffusion::{KMeans, Pca};
+use artic3d_skeleton::discover::neighbours4;
 
 use crate::data::{Crop, ImageSet, Observations};
 use crate::error::Result;
@@ -132,14 +133,7 @@ fn grid_labels_on_image(labels: &[u8], hw: usize, crop: &Crop, width: u32, heigh
     let mut labels = labels.to_vec();
     let mut queue: std::collections::VecDeque<usize> = (0..hw * hw).filter(|&p| labels[p] > 0).collect();
     while let Some(p) = queue.pop_front() {
-        let (i, j) = (p / hw, p % hw);
-        let next = [
-            (i > 0).then(|| p - hw),
-            (i + 1 < hw).then(|| p + hw),
-            (j > 0).then(|| p - 1),
-            (j + 1 < hw).then(|| p + 1),
-        ];
-        for q in next.into_iter().flatten() {
+        for q in neighbours4(p, hw, hw) {
             if labels[q] == 0 {
                 labels[q] = labels[p];
                 queue.push_back(q);

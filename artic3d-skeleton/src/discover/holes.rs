@@ -1,7 +1,7 @@
 //! Filling small holes of a mask (an addition for masks from real photos: a segmenter leaves
 //! pinholes inside the body, and each one makes a loop in the thinned skeleton).
 
-use crate::discover::mask::LabelMask;
+use crate::discover::mask::{LabelMask, neighbours4};
 
 /// `mask` with every background component that does not touch the image border and has
 /// fewer than `max_area` pixels filled (4-connected; a filled pixel takes the label of the
@@ -32,13 +32,7 @@ pub fn fill_small_holes(mask: &LabelMask, max_area: usize) -> LabelMask {
             component.push(i);
             let (x, y) = (i % w, i / w);
             border |= x == 0 || y == 0 || x + 1 == w || y + 1 == h;
-            let neighbours = [
-                (x > 0).then(|| i - 1),
-                (x + 1 < w).then(|| i + 1),
-                (y > 0).then(|| i - w),
-                (y + 1 < h).then(|| i + w),
-            ];
-            for j in neighbours.into_iter().flatten() {
+            for j in neighbours4(i, w, h) {
                 if mask.labels[j] != 0 {
                     if label == 0 {
                         label = mask.labels[j];

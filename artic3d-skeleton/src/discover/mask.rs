@@ -54,24 +54,11 @@ impl LabelMask {
             stack.push(start);
             while let Some(i) = stack.pop() {
                 size += 1;
-                let (x, y) = (i % w, i / w);
-                let mut visit = |j: usize| {
+                for j in neighbours4(i, w, h) {
                     if self.labels[j] != 0 && comp[j] == u32::MAX {
                         comp[j] = next;
                         stack.push(j);
                     }
-                };
-                if x > 0 {
-                    visit(i - 1);
-                }
-                if x + 1 < w {
-                    visit(i + 1);
-                }
-                if y > 0 {
-                    visit(i - w);
-                }
-                if y + 1 < h {
-                    visit(i + w);
                 }
             }
             if size > best.0 {
@@ -89,4 +76,24 @@ impl LabelMask {
         let labels = (0..w * h).map(|i| self.labels[(i / w) * w + (w - 1 - i % w)]).collect();
         LabelMask { name: self.name.clone(), width: w, height: h, labels }
     }
+}
+
+/// The 4-neighbours of pixel `i` (row-major) of a `width × height` image, in the order left,
+/// right, up, down, without those off the image.
+///
+/// ```
+/// use artic3d_skeleton::discover::neighbours4;
+/// assert_eq!(neighbours4(0, 3, 2).collect::<Vec<_>>(), vec![1, 3]);
+/// assert_eq!(neighbours4(4, 3, 3).collect::<Vec<_>>(), vec![3, 5, 1, 7]);
+/// ```
+pub fn neighbours4(i: usize, width: usize, height: usize) -> impl Iterator<Item = usize> {
+    let (x, y) = (i % width.max(1), i / width.max(1));
+    [
+        (x > 0).then(|| i - 1),
+        (x + 1 < width).then(|| i + 1),
+        (y > 0).then(|| i - width),
+        (y + 1 < height).then(|| i + width),
+    ]
+    .into_iter()
+    .flatten()
 }

@@ -34,7 +34,7 @@ pub use edt::distance_transform;
 pub use graph::{Joint2d, JointKind, Skeleton2d, skeleton_2d, skeleton_2d_with_clusters};
 pub use holes::fill_small_holes;
 pub use layout::ImageLayout;
-pub use mask::LabelMask;
+pub use mask::{LabelMask, neighbours4};
 pub use overlay::{PART_PALETTE, overlay_rgb};
 
 impl Discovery {

@@ -3,7 +3,7 @@
 
 use std::collections::VecDeque;
 
-use artic3d_skeleton::discover::distance_transform;
+use artic3d_skeleton::discover::{distance_transform, neighbours4};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -197,24 +197,11 @@ pub fn clip_tail(m: &Binary, base: (f64, f64), tip: (f64, f64), keep: f64) -> Bi
     geo[t] = 0;
     let mut queue = VecDeque::from([t]);
     while let Some(i) = queue.pop_front() {
-        let (x, y) = (i % w, i / w);
-        let mut visit = |j: usize| {
+        for j in neighbours4(i, w, h) {
             if m.fg[j] && geo[j] == u32::MAX {
                 geo[j] = geo[i] + 1;
                 queue.push_back(j);
             }
-        };
-        if x > 0 {
-            visit(i - 1);
-        }
-        if x + 1 < w {
-            visit(i + 1);
-        }
-        if y > 0 {
-            visit(i - w);
-        }
-        if y + 1 < h {
-            visit(i + w);
         }
     }
     if geo[b] == u32::MAX {
