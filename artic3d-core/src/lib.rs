@@ -28,9 +28,9 @@ mod twins;
 
 pub use config::{AzimuthSearch, Loss, LossWeights, ReconstructConfig, SigmaDecay, StageConfig, Variable};
 pub use data::{
-    Crop, FEATURES_TENSOR, FeatureMap, IMAGE_EXTENSIONS, ImageSet, InputImage, MASK_THRESHOLD, MIN_IMAGE_SIDE,
-    Observations, SALIENCY_TENSOR, downsample_mask, feature_path, find_named, list_images, mask_box_crop,
-    read_feature_dir, read_mask, resample, sample_nearest,
+    Crop, FEATURES_TENSOR, FeatureMap, IMAGE_EXTENSIONS, ImageSet, InputImage, MASK_THRESHOLD, MAX_GRID_SIDE,
+    MIN_IMAGE_SIDE, Observations, SALIENCY_TENSOR, downsample_mask, feature_path, find_named, list_images,
+    mask_box_crop, read_feature_dir, read_mask, resample, sample_nearest,
 };
 pub use error::{CoreError, Result};
 pub use euler::euler_to_matrix;
