@@ -297,7 +297,7 @@ impl OptimizerBuilder {
                     self.reference.as_deref(),
                     config.crop_margin,
                     &discovery_config,
-                    &config.semantics,
+                    None,
                 )?;
                 let mut s = d.skeleton.clone();
                 s.azimuth.clear();

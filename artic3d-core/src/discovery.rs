@@ -103,9 +103,11 @@ pub fn discover_masks(
     Ok(discover(&label_masks, clusters.is_some(), reference, config)?)
 }
 
-/// Discovers a skeleton from the optimiser's inputs: their masks, and when the set has
-/// descriptors their part clusters (spec §3 uses them for the facing and the leg pairing;
-/// the pruning uses them to tell limbs from contour bumps).
+/// Discovers a skeleton from the optimiser's inputs: their masks, and with `semantics`
+/// (when the set has descriptors) their part clusters carried back to the photos, which the
+/// reference uses for the facing and the leg pairing and the pruning uses to tell limbs
+/// from contour bumps. `reconstruct` discovers from the masks alone: with the stand-in
+/// clusters the automatic reference moved to a view without its tail (`skeleton.md`).
 ///
 /// # Errors
 /// See [`artic3d_skeleton::discover::discover`]; tensor errors of the clustering.
@@ -114,11 +116,11 @@ pub fn discover_inputs(
     reference: Option<&str>,
     margin: f64,
     config: &DiscoveryConfig,
-    semantics: &SemanticsConfig,
+    semantics: Option<&SemanticsConfig>,
 ) -> Result<Discovery> {
-    let clusters = match inputs.features() {
-        Some(_) => Some(pixel_clusters(inputs, margin, semantics)?),
-        None => None,
+    let clusters = match (inputs.features(), semantics) {
+        (Some(_), Some(cfg)) => Some(pixel_clusters(inputs, margin, cfg)?),
+        _ => None,
     };
     let label_masks: Vec<LabelMask> = inputs
         .iter()
