@@ -58,8 +58,8 @@ pub fn run(a: FeaturesArgs) -> anyhow::Result<()> {
         Mode::HighRes => ExtractMode::HighRes,
     };
     let maps = extract_features(&inputs, &dino, mode, &|i, n| eprintln!("features {i}/{n}"))?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     for (img, map) in inputs.iter().zip(&maps) {
-        std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
         write_atomic(&feature_path(&a.out, &img.name), &map.to_bytes()?)?;
     }
     let cfg = ReconstructConfig::default();

@@ -33,25 +33,37 @@ pub struct Observations {
 
 impl Observations {
     /// Crops every image around its mask (`margin` × the box side), resamples to
-    /// `size × size`, and builds the `hw × hw` feature grid of masks.
+    /// `size × size`, and builds the `hw × hw` feature grid of masks (without the set's
+    /// descriptors: see [`Observations::with_semantics`]).
     ///
     /// # Errors
-    /// Tensor errors, or an empty collection.
+    /// Tensor errors, an empty collection, or an image without a mask.
     pub fn new(inputs: &ImageSet, size: usize, margin: f64, hw: usize, device: &Device) -> Result<Self> {
-        Self::with_semantics(inputs, size, margin, hw, &SemanticsConfig::default(), device)
+        Self::build(inputs, size, margin, hw, None, device)
     }
 
     /// [`Observations::new`] with the feature pipeline's settings: when the set has
     /// descriptors, the grid also gets their PCA features and part clusters.
     ///
     /// # Errors
-    /// As [`Observations::new`]; an image without a mask.
+    /// As [`Observations::new`]; tensor errors of the PCA.
     pub fn with_semantics(
         inputs: &ImageSet,
         size: usize,
         margin: f64,
         hw: usize,
         semantics: &SemanticsConfig,
+        device: &Device,
+    ) -> Result<Self> {
+        Self::build(inputs, size, margin, hw, Some(semantics), device)
+    }
+
+    fn build(
+        inputs: &ImageSet,
+        size: usize,
+        margin: f64,
+        hw: usize,
+        semantics: Option<&SemanticsConfig>,
         device: &Device,
     ) -> Result<Self> {
         if inputs.is_empty() {
@@ -75,7 +87,9 @@ impl Observations {
         let images = Tensor::from_vec(rgbs.concat(), (n, size, size, 3), device)?;
         let mt = Tensor::from_vec(masks.concat(), (n, size, size), device)?;
         let mut grid = FeatureGrid::from_masks(hw, lows);
-        fill_semantic_grid(&mut grid, inputs, &crops, semantics)?;
+        if let Some(cfg) = semantics {
+            fill_semantic_grid(&mut grid, inputs, &crops, cfg)?;
+        }
         Ok(Self {
             names: inputs.iter().map(|i| i.name.clone()).collect(),
             size,

@@ -178,7 +178,8 @@ pub fn feature_loss(
         return Err(CoreError::Input(format!("feature loss: {} images for a batch of {b}", images.len())));
     }
     let hw = grid.hw;
-    let d = grid.dim;
+    // Without ψ the term is the mask-only chamfer, whatever the grid holds.
+    let d = if part_feats.is_empty() { 0 } else { grid.dim };
     let p_count = hw * hw;
     let values = uv.detach().to_dtype(candle_core::DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
     let w = w_xy as f32;

@@ -154,11 +154,11 @@ pub fn run_stage(
         }
         last_good = Snapshot::take(&vars)?;
         adam.step(&grads)?;
-        if ema && !model.part_features().is_empty() {
+        let mut psi = if ema { model.part_features() } else { Vec::new() };
+        if !psi.is_empty() {
             // Spec §8.1: ψ follows the descriptors under each part's vertices.
             let uv: Vec<f32> = (screen.narrow(2, 0, 2)? / size as f64)?.flatten_all()?.to_vec1()?;
             let avg = part_feature_average(&ctx.obs.grid, subject.images(), &uv, data.sphere.num_verts());
-            let mut psi = model.part_features();
             ema_update(&mut psi, &avg);
             model.set_part_features(psi);
         }

@@ -7,9 +7,9 @@ use candle_core::Tensor;
 use crate::config::Loss;
 use crate::error::{CoreError, Result};
 use crate::losses::{
-    FeatureGrid, canonical_prior_loss, feature_loss, global_prior_loss, inflation_loss, instance_prior_loss,
-    laplacian_loss, normal_consistency_loss, part_center_loss, pose_prior_loss, shape_prior_loss, silhouette_loss,
-    texture_init_loss, texture_loss,
+    canonical_prior_loss, feature_loss, global_prior_loss, inflation_loss, instance_prior_loss, laplacian_loss,
+    normal_consistency_loss, part_center_loss, pose_prior_loss, shape_prior_loss, silhouette_loss, texture_init_loss,
+    texture_loss,
 };
 use crate::mlp::{FIRST_INSTANCE_LAYER, MLP_LAYERS};
 use crate::model::vec3_rows;
@@ -88,14 +88,10 @@ fn sil(step: &Step<'_>) -> Result<Tensor> {
 fn feat(step: &Step<'_>) -> Result<Tensor> {
     let uv = (step.screen.narrow(2, 0, 2)? / step.size() as f64)?;
     let images = step.subject.images();
-    let psi = step.model.part_features();
     let grid = &step.ctx.obs.grid;
     // Without ψ (no features, or a search model) the term is the mask-only chamfer.
+    let psi = step.model.part_features();
     let psi = if grid.dim > 0 && psi.len() == step.model.num_parts() * grid.dim { psi } else { Vec::new() };
-    if psi.is_empty() && grid.dim > 0 {
-        let mask_only = FeatureGrid { dim: 0, ..grid.clone() };
-        return feature_loss(&uv, &mask_only, images, &[], step.sphere.num_verts(), step.stage.w_xy);
-    }
     feature_loss(&uv, grid, images, &psi, step.sphere.num_verts(), step.stage.w_xy)
 }
 
