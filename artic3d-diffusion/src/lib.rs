@@ -42,6 +42,7 @@ pub mod clip;
 pub mod cluster;
 pub mod dino;
 mod error;
+pub mod prior;
 mod weights;
 
 pub use clip::config::{ClipConfig, ClipTextConfig, ClipVisionConfig};
@@ -62,4 +63,10 @@ pub use dino::model::{DinoModel, DinoOutput};
 pub use dino::names::DinoNaming;
 pub use dino::preprocess::{IMAGENET_MEAN, IMAGENET_STD, dino_pixel_values};
 pub use error::{DiffusionError, Result};
+pub use prior::dass::{Dass, DassTarget, ScoreSteps, update_latents};
+pub use prior::noise::NoiseSource;
+pub use prior::schedule::NoiseSchedule;
+pub use prior::score::{ConditionalDenoiser, Guided, LatentCodec, ScoreModel};
+pub use prior::sds::{sds_latent_gradient, sds_loss};
+pub use prior::standin::PointMassDenoiser;
 pub use weights::Weights;
