@@ -4,6 +4,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+use crate::prior::config::{EnhanceConfig, PriorConfig};
 use crate::semantics::config::SemanticsConfig;
 
 /// A group of trainable parameters.
@@ -55,6 +56,9 @@ pub enum Loss {
     TextInit,
     /// Rendered texture against the image (§8.13).
     Text,
+    /// The diffusion critic on two random views (§8.14): DASS, or SDS; skipped without a
+    /// prior.
+    Dass,
 }
 
 /// The loss table of one stage: a weight per named term (absent = not used). In TOML a
@@ -245,7 +249,7 @@ pub struct ReconstructConfig {
     pub azimuth_search: AzimuthSearch,
     /// The joint stages, in order.
     pub joint_stages: Vec<StageConfig>,
-    /// The per-instance stages (I1–I3; I3 without its diffusion term for now), run for every
+    /// The per-instance stages (I1–I3; I3's `dass` term runs when the run has a prior), run for every
     /// image after the joint stages. Empty: none (exports then use sampled colours and the
     /// shared MLPs).
     pub instance_stages: Vec<StageConfig>,
@@ -259,6 +263,11 @@ pub struct ReconstructConfig {
     /// The feature pipeline (PCA, part clusters, co-segmentation), used when the collection
     /// has descriptors.
     pub semantics: SemanticsConfig,
+    /// The diffusion critic of the instance stage (the `dass` term), used when a run is
+    /// given a prior.
+    pub prior: PriorConfig,
+    /// Input enhancement, used when a run is given a prior and enhancement is on.
+    pub enhance: EnhanceConfig,
 }
 
 impl Default for ReconstructConfig {
@@ -377,6 +386,7 @@ fn instance_schedule(scale: f64, texture_level: u32, joint_level: u32) -> Vec<St
             deform: true,
             sigma: 1e-5,
             weights: LossWeights::of(&[
+                (Loss::Dass, 1.0),
                 (Loss::Text, 0.1),
                 (Loss::Sil, 0.1),
                 (Loss::Instance, 1.0),
@@ -404,6 +414,8 @@ impl ReconstructConfig {
             export_level: 4,
             camera_distance: None,
             semantics: SemanticsConfig::default(),
+            prior: PriorConfig::default(),
+            enhance: EnhanceConfig::default(),
         }
     }
 
@@ -423,6 +435,8 @@ impl ReconstructConfig {
             export_level: 3,
             camera_distance: None,
             semantics: SemanticsConfig::default(),
+            prior: PriorConfig::default(),
+            enhance: EnhanceConfig::default(),
         }
     }
 
@@ -459,6 +473,17 @@ impl ReconstructConfig {
         }
         if self.feature_grid < 2 {
             return bad("feature_grid must be ≥ 2".into());
+        }
+        for (what, res, steps) in [
+            ("prior", self.prior.resolution, &self.prior.steps),
+            ("enhance", self.enhance.resolution, &self.enhance.steps),
+        ] {
+            if res < 8 || steps.t == 0 || steps.t >= 1000 || !(steps.step_size > 0.0) || !(steps.clamp > 0.0) {
+                return bad(format!("{what}: resolution must be ≥ 8, steps.t in 1..1000, step_size and clamp > 0"));
+            }
+        }
+        if !(self.prior.focal[0] > 0.0 && self.prior.focal[1] >= self.prior.focal[0]) {
+            return bad("prior.focal must be an increasing pair of positive values".into());
         }
         for s in self.joint_stages.iter().chain(&self.instance_stages) {
             if !(s.lr > 0.0) || !(s.sigma > 0.0) || s.mesh_level > 5 {

@@ -287,8 +287,31 @@ impl ArticulatedModel {
         Ok(((flat + mirrored)? * 0.5)?.reshape((nb, v, 3))?)
     }
 
-    /// The full forward pass for instances `ids` with `bone_rot` scaled by `pose_scale`
-    /// (1 = the instance's pose).
+    /// The canonical (pre-global-transform) joints `[B, nj, 3]` and vertices `[B, nb·V, 3]`
+    /// for bone rotations `bone_rot` `[B, nb, 3]` (offsets from the rest pose).
+    ///
+    /// # Errors
+    /// Tensor errors.
+    pub fn canonical(
+        &self,
+        mlp: &PartMlps,
+        bone_rot: &Tensor,
+        sphere: &SphereMesh,
+        x: &Tensor,
+        deform: bool,
+        stop_at: usize,
+    ) -> Result<(Tensor, Tensor)> {
+        let theta = bone_rot.broadcast_add(&self.bone_rot_rest.unsqueeze(0)?)?;
+        let (joints_can, rots) = self.kinematics(&theta)?;
+        let parts = self.part_surfaces(mlp, sphere, x, deform, stop_at)?; // [nb, V, 3]
+        let mid = self.bone_midpoints(&joints_can)?; // [B, nb, 3]
+        // V_b = Y_b · R_bᵀ + m_b
+        let posed = parts.unsqueeze(0)?.broadcast_matmul(&rots.transpose(2, 3)?)?.broadcast_add(&mid.unsqueeze(2)?)?;
+        let (b, nb, v) = (posed.dim(0)?, posed.dim(1)?, posed.dim(2)?);
+        Ok((joints_can, posed.reshape((b, nb * v, 3))?))
+    }
+
+    /// The full forward pass for instances `ids` (their poses, then the global transform).
     ///
     /// # Errors
     /// Tensor errors.
@@ -304,14 +327,8 @@ impl ArticulatedModel {
         let idx = Tensor::new(ids.iter().map(|&i| i as u32).collect::<Vec<_>>().as_slice(), &self.device)?;
         let p = &self.instances;
         let bone_rot = p.bone_rot.as_tensor().index_select(&idx, 0)?;
-        let theta = bone_rot.broadcast_add(&self.bone_rot_rest.unsqueeze(0)?)?;
-        let (joints_can, rots) = self.kinematics(&theta)?;
-        let parts = self.part_surfaces(mlp, sphere, x, deform, stop_at)?; // [nb, V, 3]
-        let mid = self.bone_midpoints(&joints_can)?; // [B, nb, 3]
-        // V_b = Y_b · R_bᵀ + m_b
-        let posed = parts.unsqueeze(0)?.broadcast_matmul(&rots.transpose(2, 3)?)?.broadcast_add(&mid.unsqueeze(2)?)?;
-        let (b, nb, v) = (posed.dim(0)?, posed.dim(1)?, posed.dim(2)?);
-        let verts_can = posed.reshape((b, nb * v, 3))?;
+        let (joints_can, verts_can) = self.canonical(mlp, &bone_rot, sphere, x, deform, stop_at)?;
+        let b = verts_can.dim(0)?;
         let rg = euler_to_matrix(&p.global_rot.as_tensor().index_select(&idx, 0)?, "ZXY")?; // [B, 3, 3]
         let s = ((p.global_scale.as_tensor().index_select(&idx, 0)? * 0.1)? + 1.0)?; // [B, 1]
         let t = p.global_trans.as_tensor().index_select(&idx, 0)?; // [B, 2]

@@ -68,6 +68,22 @@ pub fn reconstruct(
     device: &Device,
     hooks: Hooks<'_>,
 ) -> Result<Reconstruction> {
+    reconstruct_with_prior(inputs, skeleton, cfg, seed, device, hooks, None)
+}
+
+/// [`reconstruct`] with a diffusion critic for the instance stages' `dass` term.
+///
+/// # Errors
+/// As [`reconstruct`]; errors of the critic's models.
+pub fn reconstruct_with_prior(
+    inputs: &ImageSet,
+    skeleton: &Skeleton,
+    cfg: &ReconstructConfig,
+    seed: u64,
+    device: &Device,
+    hooks: Hooks<'_>,
+    prior: Option<&crate::prior::context::Prior<'_>>,
+) -> Result<Reconstruction> {
     cfg.validate()?;
     skeleton.validate()?;
     if inputs.is_empty() {
@@ -111,7 +127,7 @@ pub fn reconstruct(
         model.set_bone_clusters(c.bone_clusters);
     }
     let subject = Subject::Collection { ids: &ids, images: &ids };
-    let ctx = RunContext { obs: &obs, faces_per_pixel: cfg.faces_per_pixel, reg_level: cfg.reg_level, hooks };
+    let ctx = RunContext { obs: &obs, faces_per_pixel: cfg.faces_per_pixel, reg_level: cfg.reg_level, hooks, prior };
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let searched = !stages.is_empty();
     for (si, stage) in cfg.joint_stages.iter().enumerate() {

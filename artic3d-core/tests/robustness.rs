@@ -47,7 +47,7 @@ fn diverged_parameters_give_a_typed_error_and_are_restored() {
     let mut stage = stage;
     stage.weights.set(Loss::Feat, 1.0);
     stage.weights.set(Loss::Sil, 1.0);
-    let ctx = RunContext { obs: &obs, faces_per_pixel: 4, reg_level: 1, hooks: Hooks::default() };
+    let ctx = RunContext { obs: &obs, faces_per_pixel: 4, reg_level: 1, hooks: Hooks::default(), prior: None };
     let subject = Subject::Collection { ids: &[0, 1], images: &[0, 1] };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let err = run_stage(&mut model, &stage, &subject, &ctx, &mut rng).unwrap_err();

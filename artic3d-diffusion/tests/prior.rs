@@ -4,8 +4,8 @@
 //! random-weight VAE of the parity fixtures are in `tests/prior_vae.rs`.
 
 use artic3d_diffusion::{
-    ConditionalDenoiser, Dass, Guided, LatentCodec, NoiseSchedule, NoiseSource, PointMassDenoiser, Result,
-    ScoreModel, ScoreSteps, sds_latent_gradient, sds_loss, update_latents,
+    ConditionalDenoiser, Dass, Guided, LatentCodec, NoiseSchedule, NoiseSource, PointMassDenoiser, Result, ScoreModel,
+    ScoreSteps, sds_latent_gradient, sds_loss, update_latents,
 };
 use candle_core::{DType, Device, Tensor, Var};
 
@@ -40,7 +40,13 @@ fn max_abs(a: &Tensor, b: &Tensor) -> f32 {
 }
 
 fn image(seed: u64, b: usize, s: usize) -> Tensor {
-    NoiseSource::new(seed).normal(&[b, 3, s, s], &Device::Cpu).unwrap().affine(0.15, 0.5).unwrap().clamp(0.0, 1.0).unwrap()
+    NoiseSource::new(seed)
+        .normal(&[b, 3, s, s], &Device::Cpu)
+        .unwrap()
+        .affine(0.15, 0.5)
+        .unwrap()
+        .clamp(0.0, 1.0)
+        .unwrap()
 }
 
 #[test]

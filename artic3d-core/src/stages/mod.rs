@@ -12,7 +12,7 @@ mod instance;
 mod report;
 mod runner;
 pub(crate) mod search;
-mod step;
+pub(crate) mod step;
 mod subject;
 mod terms;
 

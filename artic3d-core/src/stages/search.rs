@@ -116,7 +116,13 @@ pub(crate) fn search_initial_pose(job: &Job<'_>, semantic: &FeatureGrid) -> Resu
     coarse.weights.set(Loss::Sil, s.sil);
     let ids: Vec<usize> = (0..n * c).collect();
     let images: Vec<usize> = ids.iter().map(|i| i / c).collect();
-    let ctx = RunContext { obs: &obs, faces_per_pixel: cfg.faces_per_pixel.min(8), reg_level: cfg.reg_level, hooks };
+    let ctx = RunContext {
+        obs: &obs,
+        faces_per_pixel: cfg.faces_per_pixel.min(8),
+        reg_level: cfg.reg_level,
+        hooks,
+        prior: None,
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
     let subject = Subject::Collection { ids: &ids, images: &images };
     let mut reports = vec![run_stage(&mut model, &coarse, &subject, &ctx, &mut rng)?];

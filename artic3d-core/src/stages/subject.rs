@@ -52,6 +52,8 @@ pub struct RunContext<'a> {
     pub reg_level: u32,
     /// Progress and cancellation.
     pub hooks: Hooks<'a>,
+    /// The diffusion critic of the `dass` term (`None`: the term is skipped).
+    pub prior: Option<&'a crate::prior::context::Prior<'a>>,
 }
 
 impl<'a> Subject<'a> {

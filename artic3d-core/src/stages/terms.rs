@@ -34,6 +34,7 @@ impl Loss {
             Self::Inflat => "inflat",
             Self::TextInit => "text_init",
             Self::Text => "text",
+            Self::Dass => "dass",
         }
     }
 
@@ -72,6 +73,10 @@ impl Loss {
             }
             Self::TextInit => text_init(step)?,
             Self::Text => text(step)?,
+            Self::Dass => match crate::prior::term::dass_term(step)? {
+                Some(t) => t,
+                None => return Ok(None),
+            },
         }))
     }
 }

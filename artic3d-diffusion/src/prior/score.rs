@@ -60,8 +60,8 @@ impl ScoreModel for Guided<'_> {
     fn predict_noise(&self, z_t: &Tensor, t: usize) -> Result<Tensor> {
         let b = z_t.dim(0)?;
         let input = Tensor::cat(&[z_t, z_t], 0)?;
-        let context = Tensor::cat(&[&self.uncond.repeat((b, 1, 1))?, &self.cond.repeat((b, 1, 1))?], 0)?
-            .to_dtype(z_t.dtype())?;
+        let context =
+            Tensor::cat(&[&self.uncond.repeat((b, 1, 1))?, &self.cond.repeat((b, 1, 1))?], 0)?.to_dtype(z_t.dtype())?;
         let eps = self.denoiser.predict_noise_with(&input, t, &context)?;
         let (u, c) = (eps.narrow(0, 0, b)?, eps.narrow(0, b, b)?);
         Ok((&u + ((c - &u)? * self.guidance)?)?)
