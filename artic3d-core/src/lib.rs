@@ -35,12 +35,12 @@ pub use data::{
 };
 pub use error::{CoreError, Result};
 pub use euler::euler_to_matrix;
-pub use metrics::mask_iou;
+pub use metrics::{mask_iou, mask_iou_in_frame};
 pub use mirror::mirror_map;
 pub use mlp::{FIRST_INSTANCE_LAYER, MLP_LAYERS, PartMlps};
 pub use model::{ArticulatedModel, InstanceParams, Posed, part_faces, sphere_tensor, to_screen};
 pub use prior::config::{EnhanceConfig, PriorConfig, PriorMode, prompt};
-pub use prior::context::{Prior, PriorUsage};
+pub use prior::context::{InstancePrior, Prior, PriorReport, PriorUsage, peak_rss_bytes};
 pub use prior::enhance::enhance_images;
 pub use prior::views::RandomViews;
 pub use reconstruct::{Reconstruction, reconstruct, reconstruct_with_prior};

@@ -28,6 +28,10 @@ pub struct Reconstruction {
     pub initial_azimuth: Vec<f64>,
     /// Per-instance MLPs and textures (empty when no instance stages ran).
     pub details: Vec<InstanceDetail>,
+    /// The instance-stage critic: its mode (`None` without a prior) and its cost per image.
+    pub prior: Option<crate::prior::config::PriorMode>,
+    /// The critic's cost per instance (empty without a prior).
+    pub prior_usage: Vec<crate::prior::context::InstancePrior>,
 }
 
 /// The skeleton's per-image initial azimuths in the collection's order: matched by name when
@@ -139,12 +143,31 @@ pub fn reconstruct_with_prior(
         stages.push(run_stage(&mut model, stage, &subject, &ctx, &mut rng)?);
     }
     let mut details = Vec::new();
+    let mut prior_usage = Vec::new();
     if !cfg.instance_stages.is_empty() {
         for id in 0..n {
+            let before = prior.map(|p| p.usage()).unwrap_or_default();
             let (d, r) = refine_instance(&mut model, id, &cfg.instance_stages, &ctx, &mut rng)?;
             details.push(d);
             stages.extend(r);
+            if let Some(p) = prior {
+                let after = p.usage();
+                prior_usage.push(crate::prior::context::InstancePrior {
+                    image: obs.names[id].clone(),
+                    calls: after.calls - before.calls,
+                    seconds: after.seconds - before.seconds,
+                    peak_rss_bytes: crate::prior::context::peak_rss_bytes(),
+                });
+            }
         }
     }
-    Ok(Reconstruction { model, obs, stages, initial_azimuth: azimuth, details })
+    Ok(Reconstruction {
+        model,
+        obs,
+        stages,
+        initial_azimuth: azimuth,
+        details,
+        prior: prior.map(|p| p.mode),
+        prior_usage,
+    })
 }

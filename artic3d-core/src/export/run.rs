@@ -12,7 +12,6 @@ use super::obj::{ObjFiles, obj_files};
 use super::record::InstanceRecord;
 use super::rig::{ExportMesh, PART_COLORS, instance_camera, instance_mesh, rest_mesh};
 use crate::error::{CoreError, Result};
-use crate::metrics::mask_iou;
 use crate::reconstruct::Reconstruction;
 use crate::rendering::{render_masks_and_labels, render_masks_with};
 use crate::sphere::SphereMesh;
@@ -56,6 +55,9 @@ pub struct RunReport {
     pub camera_distance: Option<f64>,
     /// Per-stage losses and timings.
     pub stages: Vec<crate::StageReport>,
+    /// The diffusion prior: which ran, on what prompt, and its cost per instance.
+    #[serde(default)]
+    pub prior: crate::prior::context::PriorReport,
 }
 
 /// One instance's artefacts.
@@ -103,14 +105,14 @@ impl RunArtefacts {
         let ids: Vec<usize> = (0..n).collect();
         let size = rec.obs.size;
         let (masks, labels) = render_masks_and_labels(model, &ids, level, true, size)?;
-        let ious: Vec<f64> = masks.iter().zip(&rec.obs.mask_values).map(|(p, g)| mask_iou(p, g)).collect();
+        let ious: Vec<f64> = masks.iter().enumerate().map(|(i, p)| rec.obs.iou(i, p)).collect();
         let instance_ious: Vec<f64> = rec
             .details
             .iter()
             .enumerate()
             .map(|(i, d)| {
                 let m = render_masks_with(model, &d.mlp, &[i], level, true, size)?;
-                Ok(mask_iou(&m[0], &rec.obs.mask_values[i]))
+                Ok(rec.obs.iou(i, &m[0]))
             })
             .collect::<Result<_>>()?;
         let shared = rest_mesh(model, level)?;
@@ -175,6 +177,11 @@ impl RunArtefacts {
             initial_azimuth_deg: rec.initial_azimuth.iter().map(|a| a.to_degrees()).collect(),
             camera_distance: rec.model.camera_distance,
             stages: rec.stages.clone(),
+            prior: crate::prior::context::PriorReport {
+                mode: rec.prior.map_or("none", |m| m.name()).into(),
+                instances: rec.prior_usage.clone(),
+                ..Default::default()
+            },
         };
         Ok(Self { shared, instances, report, parameters: parameter_tensors(rec) })
     }

@@ -130,6 +130,9 @@ pub struct FeatureGrid {
     /// `[N][k]` each cluster's centre in the crop (normalised `x`, `y`) and whether the
     /// image has it (1) or not (0).
     pub centres: Vec<Vec<[f32; 3]>>,
+    /// `[N][hw·hw]` 1 where the cell lies inside the photo, 0 past its edge (empty: all
+    /// inside). Surface points over cells outside the photo cost nothing.
+    pub in_frame: Vec<Vec<f32>>,
 }
 
 impl FeatureGrid {
@@ -138,7 +141,7 @@ impl FeatureGrid {
         let features = masks.iter().map(|_| Vec::new()).collect();
         let labels = masks.iter().map(|_| Vec::new()).collect();
         let centres = masks.iter().map(|_| Vec::new()).collect();
-        Self { hw, dim: 0, masks, features, labels, centroids: Vec::new(), centres }
+        Self { hw, dim: 0, masks, features, labels, centroids: Vec::new(), centres, in_frame: Vec::new() }
     }
 
     /// Number of part clusters (0 without features).
@@ -202,7 +205,9 @@ pub fn feature_loss(
                 let psi = |b: usize| &part_feats[b * d..(b + 1) * d];
                 return semantic_pairs(uvb, m, phi, d, &psi, verts_per_part, hw, w);
             }
-            let mval = |p: usize| if m[p] > 0.0 { 1.0f32 } else { 0.0 };
+            // A point over a cell outside the photo may be there: such cells match any point.
+            let frame = grid.in_frame.get(img).filter(|f| f.len() == p_count);
+            let vval = |p: usize| if m[p] > 0.0 || frame.is_some_and(|f| f[p] < 0.5) { 1.0f32 } else { 0.0 };
             let fg: Vec<usize> = (0..p_count).filter(|&p| m[p] > 0.0).collect();
             let vpts: Vec<[f32; 3]> = (0..n).map(|k| [w * uvb[k * 2], w * uvb[k * 2 + 1], 1.0]).collect();
             let vt: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(&vpts);
@@ -216,7 +221,7 @@ pub fn feature_loss(
             let ppts: Vec<[f32; 3]> = (0..p_count)
                 .map(|p| {
                     let c = cell(p);
-                    [w * c[0], w * c[1], mval(p)]
+                    [w * c[0], w * c[1], vval(p)]
                 })
                 .collect();
             let pt: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(&ppts);
@@ -224,7 +229,7 @@ pub fn feature_loss(
                 .iter()
                 .map(|v| {
                     let p = pt.nearest_one::<SquaredEuclidean>(v).item as usize;
-                    (cell(p), (mval(p) - 1.0).powi(2))
+                    (cell(p), (vval(p) - 1.0).powi(2))
                 })
                 .collect();
             (pix, vtx)

@@ -12,5 +12,5 @@ pub use mesh::{MeshTopology, inflation_loss, laplacian_loss, normal_consistency_
 pub use priors::{
     canonical_prior_loss, global_prior_loss, instance_prior_loss, part_center_loss, pose_prior_loss, shape_prior_loss,
 };
-pub use silhouette::silhouette_loss;
+pub use silhouette::{silhouette_loss, silhouette_loss_in_frame};
 pub use texture::{texture_init_loss, texture_loss};

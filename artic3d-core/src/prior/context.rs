@@ -34,6 +34,47 @@ pub struct PriorUsage {
     pub seconds: f64,
 }
 
+/// What the prior did in a run (`report.json`'s `prior`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PriorReport {
+    /// `none`, `dass` or `sds`.
+    pub mode: String,
+    /// The class name of the prompt ("A photo of CLASS").
+    pub class: Option<String>,
+    /// Why the run has no prior or what was adjusted (missing weights with `--prior auto`,
+    /// a truncated prompt), when anything.
+    pub notes: Vec<String>,
+    /// Whether the input photos were enhanced (spec §2.5).
+    pub enhanced: bool,
+    /// Seconds of the enhancement.
+    pub enhance_seconds: f64,
+    /// The instance-stage critic per image.
+    pub instances: Vec<InstancePrior>,
+}
+
+/// The critic's cost on one instance.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct InstancePrior {
+    /// Image name.
+    pub image: String,
+    /// Critic evaluations.
+    pub calls: usize,
+    /// Seconds spent in them.
+    pub seconds: f64,
+    /// The process's peak resident memory after the instance, bytes (where the platform
+    /// reports it).
+    pub peak_rss_bytes: Option<u64>,
+}
+
+/// The process's peak resident set size (`VmHWM`), on Linux.
+pub fn peak_rss_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
 impl<'a> Prior<'a> {
     /// A prior over `codec` and `score` with the Stable Diffusion schedule.
     pub fn new(

@@ -22,7 +22,6 @@ use crate::data::Observations;
 use crate::error::{CoreError, Result};
 use crate::job::Job;
 use crate::losses::FeatureGrid;
-use crate::metrics::mask_iou;
 use crate::model::{ArticulatedModel, InstanceParams};
 use crate::rendering::render_masks;
 use crate::stages::consensus::{Consensus, PartDescriptors, consensus, describe_parts};
@@ -82,7 +81,7 @@ fn best_per_image(masks: &[Vec<f32>], obs: &Observations, n: usize, per: usize) 
     (0..n)
         .map(|i| {
             (i * per..(i + 1) * per)
-                .map(|k| (k, mask_iou(&masks[k], &obs.mask_values[i])))
+                .map(|k| (k, obs.iou(i, &masks[k])))
                 .fold((i * per, -1.0), |b, c| if c.1 > b.1 { c } else { b })
         })
         .collect()
@@ -189,7 +188,7 @@ pub(crate) fn search_initial_pose(job: &Job<'_>, semantic: &FeatureGrid) -> Resu
             let descs = describe_parts(&model2, &ids2, &images2, refine.mesh_level, &obs.grid)?;
             let hyps: Vec<Vec<PartDescriptors>> = descs.chunks(H).map(<[PartDescriptors]>::to_vec).collect();
             let ious: Vec<Vec<f64>> = (0..n)
-                .map(|i| (i * H..(i + 1) * H).map(|k| mask_iou(&masks2[k], &obs.mask_values[i])).collect())
+                .map(|i| (i * H..(i + 1) * H).map(|k| obs.iou(i, &masks2[k])).collect())
                 .collect();
             let c = consensus(&hyps, &ious, s.feature_weight, skeleton.num_bones(), obs.grid.dim);
             winners = c.chosen.iter().enumerate().map(|(i, &h)| i * H + h).collect();

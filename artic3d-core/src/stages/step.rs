@@ -32,6 +32,8 @@ pub(crate) struct StageData {
     pub faces: Faces,
     /// `[B, S, S]` masks of the batch.
     pub masks: Tensor,
+    /// `[B, S, S]` where the batch's crops lie inside their photos.
+    pub in_frame: Tensor,
     /// The regulariser icosphere.
     reg_sphere: SphereMesh,
     /// `[1, V, 3]` regulariser vertices.
@@ -61,6 +63,7 @@ impl StageData {
             sphere,
             faces,
             masks: subject.masks(ctx.obs)?,
+            in_frame: subject.in_frame(ctx.obs)?,
             reg_sphere,
             reg_x,
             device,

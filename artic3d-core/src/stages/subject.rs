@@ -127,6 +127,17 @@ impl<'a> Subject<'a> {
         })
     }
 
+    /// `[B, S, S]` the batch's in-frame maps ([`Observations::in_frame`]).
+    pub(crate) fn in_frame(&self, obs: &Observations) -> Result<Tensor> {
+        Ok(match self {
+            Self::Collection { images, .. } => {
+                let idx: Vec<u32> = images.iter().map(|&i| i as u32).collect();
+                obs.in_frame.index_select(&Tensor::new(idx.as_slice(), obs.in_frame.device())?, 0)?
+            }
+            Self::Instance { id, .. } => obs.in_frame.narrow(0, *id, 1)?,
+        })
+    }
+
     /// The trainable variables of `groups` for this subject.
     ///
     /// # Errors

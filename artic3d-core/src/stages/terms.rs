@@ -8,7 +8,7 @@ use crate::config::Loss;
 use crate::error::{CoreError, Result};
 use crate::losses::{
     canonical_prior_loss, feature_loss, global_prior_loss, inflation_loss, instance_prior_loss, laplacian_loss,
-    normal_consistency_loss, part_center_loss, pose_prior_loss, shape_prior_loss, silhouette_loss, texture_init_loss,
+    normal_consistency_loss, part_center_loss, pose_prior_loss, shape_prior_loss, silhouette_loss_in_frame, texture_init_loss,
     texture_loss,
 };
 use crate::mlp::{FIRST_INSTANCE_LAYER, MLP_LAYERS};
@@ -87,7 +87,7 @@ fn sil(step: &Step<'_>) -> Result<Tensor> {
         .with_perspective_correct(step.model.camera_distance.is_some());
     let frags = rasterize(step.screen, &step.data.faces, &settings)?;
     let alpha = soft_silhouette(step.screen, &frags, step.sigma)?;
-    silhouette_loss(&alpha, &step.data.masks)
+    silhouette_loss_in_frame(&alpha, &step.data.masks, &step.data.in_frame)
 }
 
 fn feat(step: &Step<'_>) -> Result<Tensor> {
