@@ -2,6 +2,7 @@
 //! `CLIPModel` in the Hugging Face layout (openai/clip-vit-base-patch32 for evaluation), the
 //! BPE tokenizer and the image preprocessing, built on `candle-transformers`' CLIP blocks.
 
+pub(crate) mod bpe;
 pub mod config;
 pub mod model;
 pub mod preprocess;
