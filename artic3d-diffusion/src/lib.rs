@@ -17,8 +17,16 @@
 //!   [`refine_foreground`]): the part clusters, PCA and co-segmented foreground of spec
 //!   §2.6–2.8, on plain arrays.
 //!
-//! Stable Diffusion 2.1-base and the DASS / T-DASS priors are not implemented yet (see the
-//! project issues).
+//! - **Stable Diffusion 2.1-base** networks ([`StableDiffusion`], [`SdUnet`], [`SdVae`],
+//!   [`SdTextEncoder`], [`StableDiffusionFiles`]): the ε-prediction UNet, the KL autoencoder
+//!   with its posterior moments (differentiable encoder, for score distillation) and the
+//!   23-layer exact-GELU text tower, from a local download in the hub layout (the tokenizer from
+//!   `vocab.json` + `merges.txt`, as diffusers ships it). Checked against diffusers /
+//!   transformers on the parity fixtures (`unet`, `vae_encode`, `vae_decode`, `clip_text`,
+//!   `tokenizer`) and against the full-size tensor manifests.
+//!
+//! The noise schedule and the DASS / T-DASS priors built on these networks are not part of
+//! this crate yet (see the project issues).
 //!
 //! ```no_run
 //! use artic3d_diffusion::{Clip, cosine_similarities};
@@ -36,12 +44,25 @@
 //! println!("{}×{} patches of {} channels", f.h, f.w, f.dim);
 //! # Ok::<(), artic3d_diffusion::DiffusionError>(())
 //! ```
+//!
+//! ```no_run
+//! use artic3d_diffusion::{SdLoadOptions, StableDiffusion};
+//! let device = candle_core::Device::Cpu;
+//! let sd = StableDiffusion::load("weights/sd21base".as_ref(), &SdLoadOptions::for_device(&device))?;
+//! let (ctx, _truncated) = sd.text_embeddings(&["", "A photo of a fox"])?; // [2, 77, 1024]
+//! let z = candle_core::Tensor::randn(0f32, 1.0, (1, 4, 64, 64), &device)?;
+//! let eps = sd.unet.forward(&z.repeat((2, 1, 1, 1))?, 100.0, &ctx)?; // [2, 4, 64, 64]
+//! let img = sd.vae.decode(&(z / sd.vae.scaling_factor())?)?; // [1, 3, 512, 512]
+//! # let _ = (eps, img);
+//! # Ok::<(), artic3d_diffusion::DiffusionError>(())
+//! ```
 #![deny(missing_docs)]
 
 pub mod clip;
 pub mod cluster;
 pub mod dino;
 mod error;
+pub mod sd;
 mod weights;
 
 pub use clip::config::{ClipConfig, ClipTextConfig, ClipVisionConfig};
@@ -62,4 +83,11 @@ pub use dino::model::{DinoModel, DinoOutput};
 pub use dino::names::DinoNaming;
 pub use dino::preprocess::{IMAGENET_MEAN, IMAGENET_STD, dino_pixel_values};
 pub use error::{DiffusionError, Result};
+pub use sd::files::{StableDiffusionFiles, WeightsKind, find_weights};
+pub use sd::pipeline::{SdLoadOptions, StableDiffusion};
+pub use sd::text::{SdTextEncoder, SdTextOutput, TextActivation, sd_text_config};
+pub use sd::unet::SdUnet;
+pub use sd::unet_config::SdUnetConfig;
+pub use sd::vae::{LOGVAR_RANGE, SdVae};
+pub use sd::vae_config::SdVaeConfig;
 pub use weights::Weights;

@@ -1,5 +1,5 @@
-//! The full-size layouts of openai/clip-vit-base-patch32, facebook/dino-vits8 and
-//! facebook/dinov2-small: building the models from the manifests in the repository's
+//! The full-size layouts of openai/clip-vit-base-patch32, facebook/dino-vits8,
+//! facebook/dinov2-small and the three networks of stabilityai/stable-diffusion-2-1-base: building the models from the manifests in the repository's
 //! `fixtures/manifests/` consumes every listed tensor with its listed shape (with a recording
 //! backend that hands out zero tensors), so a real download loads. The DINO manifests are also
 //! renamed to the torch.hub layout, whose sizes are inferred from the shapes alone.
@@ -8,7 +8,8 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::sync::{Arc, Mutex};
 
 use artic3d_diffusion::{
-    ClipConfig, ClipTextModel, ClipVisionModel, DinoConfig, DinoModel, DinoNaming, DinoVariant, Weights,
+    ClipConfig, ClipTextModel, ClipVisionModel, DinoConfig, DinoModel, DinoNaming, DinoVariant, SdTextEncoder, SdUnet,
+    SdUnetConfig, SdVae, SdVaeConfig, Weights, sd_text_config,
 };
 use candle_core::{DType, Device, Shape, Tensor};
 use candle_nn::var_builder::SimpleBackend;
@@ -175,4 +176,72 @@ fn dino_vits8_manifest_is_consumed_exactly() {
 #[test]
 fn dinov2_small_manifest_is_consumed_exactly() {
     dino_manifest_is_consumed_exactly("dinov2_small", DinoVariant::Dinov2, 14, 37);
+}
+
+/// Builds one of the SD 2.1-base networks over the manifest and requires that every listed
+/// tensor (bar `*.position_ids` buffers) was read with its listed shape.
+fn sd_manifest_is_consumed_exactly(arch: &str, build: impl FnOnce(&Weights, &std::path::Path)) {
+    let dir = artic3d_testkit::manifest_dir(arch);
+    let shapes = manifest_shapes(&dir);
+    let (weights, used) = recording(&shapes, arch);
+    build(&weights, &dir.join("config.json"));
+    let used = used.lock().unwrap().clone();
+    let unused: Vec<_> = shapes.keys().filter(|k| !used.contains(*k) && !k.ends_with("position_ids")).collect();
+    assert!(unused.is_empty(), "{arch}: manifest tensors the model never reads: {unused:?}");
+}
+
+#[test]
+fn sd21base_unet_manifest_is_consumed_exactly() {
+    sd_manifest_is_consumed_exactly("sd21base_unet", |w, config| {
+        let config = SdUnetConfig::from_file(config).unwrap();
+        assert_eq!(config.heads(), vec![5, 10, 20, 20], "heads per block (head width 64)");
+        assert_eq!((config.unet.cross_attention_dim, config.unet.layers_per_block), (1024, 2));
+        let unet = SdUnet::new(w, &config).unwrap();
+        assert_eq!(unet.dtype(), DType::F32);
+    });
+}
+
+#[test]
+fn sd21base_vae_manifest_is_consumed_exactly() {
+    sd_manifest_is_consumed_exactly("sd21base_vae", |w, config| {
+        let config = SdVaeConfig::from_file(config).unwrap();
+        let vae = SdVae::new(w, &config).unwrap();
+        assert_eq!((vae.config().downscale(), vae.scaling_factor()), (8, 0.18215));
+    });
+    // The same shapes under the pre-0.14 attention names.
+    let dir = artic3d_testkit::manifest_dir("sd21base_vae");
+    let old: BTreeMap<String, Vec<usize>> = manifest_shapes(&dir)
+        .into_iter()
+        .map(|(k, v)| {
+            let k = k
+                .replace(".to_q.", ".query.")
+                .replace(".to_k.", ".key.")
+                .replace(".to_v.", ".value.")
+                .replace(".to_out.0.", ".proj_attn.");
+            (k, v)
+        })
+        .collect();
+    let (weights, used) = recording(&old, "sd21base_vae (old names)");
+    SdVae::new(&weights, &SdVaeConfig::from_file(&dir.join("config.json")).unwrap()).unwrap();
+    assert_eq!(used.lock().unwrap().len(), old.len(), "every renamed VAE tensor is read");
+}
+
+#[test]
+fn sd21base_text_encoder_manifest_is_consumed_exactly() {
+    sd_manifest_is_consumed_exactly("sd21base_text_encoder", |w, config| {
+        let config = sd_text_config(config).unwrap();
+        assert_eq!((config.hidden_size, config.num_hidden_layers, config.hidden_act.as_str()), (1024, 23, "gelu"));
+        SdTextEncoder::new(w, &config).unwrap();
+    });
+    // Without the `text_model.` prefix (transformers >= 5 from scratch), plus a stray buffer.
+    let dir = artic3d_testkit::manifest_dir("sd21base_text_encoder");
+    let mut bare: BTreeMap<String, Vec<usize>> = manifest_shapes(&dir)
+        .into_iter()
+        .map(|(k, v)| (k.strip_prefix("text_model.").unwrap_or(&k).to_string(), v))
+        .collect();
+    let n = bare.len();
+    bare.insert("embeddings.position_ids".into(), vec![1, 77]);
+    let (weights, used) = recording(&bare, "sd21base_text_encoder (bare names)");
+    SdTextEncoder::new(&weights, &sd_text_config(&dir.join("config.json")).unwrap()).unwrap();
+    assert_eq!(used.lock().unwrap().len(), n, "every bare-named tensor is read, position_ids ignored");
 }

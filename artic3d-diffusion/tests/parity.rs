@@ -3,19 +3,24 @@
 //! README: discover every `case.json`, dispatch on `kind`, build the model from the case's
 //! `config.json`, compare every output with `|y - y_ref| <= atol + rtol·|y_ref|`.
 //!
-//! Kinds whose models are not implemented yet (Stable Diffusion) are reported as pending on
-//! stderr; an unknown kind fails. `ARTIC3D_PARITY_KINDS=clip_vision,...` selects kinds.
+//! An unknown kind fails. `ARTIC3D_PARITY_KINDS=clip_vision,...` selects kinds.
 //!
 //! The DINO kinds (`vit_dino`, `dinov2`) are checked three ways: with the default attention chunk,
 //! with a chunk of 7 queries (so the chunked path runs over several chunks), and with the weights
 //! renamed in memory to the torch.hub layout (the name map and the fused qkv).
+//!
+//! The Stable Diffusion kinds are checked in the names of the case's file and in the other
+//! spelling a real download may use: `clip_text` without the `text_model.` prefix (and with a
+//! stray `position_ids` buffer), the VAE with the pre-0.14 diffusers attention names
+//! (`query/key/value/proj_attn`). The tokenizer is checked built from `tokenizer.json` and from
+//! `vocab.json` + `merges.txt`.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use artic3d_diffusion::{
     ClipConfig, ClipPadding, ClipTextModel, ClipTokenizer, ClipVisionModel, DinoConfig, DinoModel, DinoNaming,
-    PosInterpolation, Weights,
+    PosInterpolation, SdTextEncoder, SdUnet, SdUnetConfig, SdVae, SdVaeConfig, Weights, sd_text_config,
 };
 use artic3d_testkit::{parity_kinds, parity_roots};
 use candle_core::{DType, Device, Tensor};
@@ -25,9 +30,17 @@ use serde_json::Value;
 mod common;
 
 /// Kinds this crate implements.
-const IMPLEMENTED: &[&str] = &["clip_vision", "clip_text_proj", "tokenizer", "vit_dino", "dinov2"];
-/// Kinds of models that arrive with later issues (SD 2.1 for DASS).
-const PENDING: &[&str] = &["unet", "vae_encode", "vae_decode", "clip_text"];
+const IMPLEMENTED: &[&str] = &[
+    "clip_vision",
+    "clip_text_proj",
+    "tokenizer",
+    "vit_dino",
+    "dinov2",
+    "unet",
+    "vae_encode",
+    "vae_decode",
+    "clip_text",
+];
 
 fn cases() -> Vec<(PathBuf, Value)> {
     let mut out = Vec::new();
@@ -140,12 +153,122 @@ fn run_dino(dir: &Path, case: &Value) -> Vec<(String, f64)> {
     results
 }
 
+fn run_unet(dir: &Path, case: &Value) -> Vec<(String, f64)> {
+    let config = SdUnetConfig::from_file(&dir.join(case["config"].as_str().unwrap())).unwrap();
+    let model = SdUnet::new(&weights(dir, case), &config).unwrap();
+    let io = io(dir, case);
+    let t = tensor(&io, case, "inputs", "timestep");
+    assert!(t.dims().is_empty(), "the UNet timestep is a 0-d tensor");
+    let t = f64::from(t.to_dtype(DType::F32).unwrap().to_scalar::<f32>().unwrap());
+    let x = tensor(&io, case, "inputs", "latents");
+    let ctx = tensor(&io, case, "inputs", "encoder_hidden_states");
+    let sample = model.forward(x, t, ctx).unwrap();
+    check_outputs(&io, case, &[("sample", &sample)])
+}
+
+fn vae_config(dir: &Path, case: &Value) -> SdVaeConfig {
+    SdVaeConfig::from_file(&dir.join(case["config"].as_str().unwrap())).unwrap()
+}
+
+/// The case's VAE, and the same weights with the pre-0.14 diffusers attention names.
+fn vae_models(dir: &Path, case: &Value) -> Vec<(&'static str, SdVae)> {
+    let config = vae_config(dir, case);
+    let path = dir.join(case["weights"].as_str().unwrap());
+    let tensors = candle_core::safetensors::load(&path, &Device::Cpu).unwrap();
+    let renamed: HashMap<String, Tensor> = tensors
+        .into_iter()
+        .map(|(k, v)| {
+            let k = k
+                .replace(".to_q.", ".query.")
+                .replace(".to_k.", ".key.")
+                .replace(".to_v.", ".value.")
+                .replace(".to_out.0.", ".proj_attn.");
+            (k, v)
+        })
+        .collect();
+    assert!(renamed.keys().any(|k| k.contains(".proj_attn.")), "{}: no VAE attention to rename", dir.display());
+    let old =
+        Weights::from_var_builder(VarBuilder::from_tensors(renamed, DType::F32, &Device::Cpu), "renamed in memory");
+    vec![
+        ("", SdVae::new(&weights(dir, case), &config).unwrap()),
+        (" (query/key/value names)", SdVae::new(&old, &config).unwrap()),
+    ]
+}
+
+fn run_vae_encode(dir: &Path, case: &Value) -> Vec<(String, f64)> {
+    let io = io(dir, case);
+    let x = tensor(&io, case, "inputs", "image");
+    let mut out = Vec::new();
+    for (label, vae) in vae_models(dir, case) {
+        let (mean, std) = vae.encode_moments(x).unwrap();
+        for (role, ratio) in check_outputs(&io, case, &[("latent_dist_mean", &mean), ("latent_dist_std", &std)]) {
+            out.push((format!("{role}{label}"), ratio));
+        }
+    }
+    out
+}
+
+fn run_vae_decode(dir: &Path, case: &Value) -> Vec<(String, f64)> {
+    let io = io(dir, case);
+    let z = tensor(&io, case, "inputs", "latent");
+    let mut out = Vec::new();
+    for (label, vae) in vae_models(dir, case) {
+        let sample = vae.decode(z).unwrap();
+        for (role, ratio) in check_outputs(&io, case, &[("sample", &sample)]) {
+            out.push((format!("{role}{label}"), ratio));
+        }
+    }
+    out
+}
+
+fn run_clip_text(dir: &Path, case: &Value) -> Vec<(String, f64)> {
+    let config = sd_text_config(&dir.join(case["config"].as_str().unwrap())).unwrap();
+    let path = dir.join(case["weights"].as_str().unwrap());
+    let tensors = candle_core::safetensors::load(&path, &Device::Cpu).unwrap();
+    let mut bare: HashMap<String, Tensor> =
+        tensors.into_iter().map(|(k, v)| (k.strip_prefix("text_model.").unwrap_or(&k).to_string(), v)).collect();
+    bare.insert(
+        "embeddings.position_ids".into(),
+        Tensor::arange(0i64, 77, &Device::Cpu).unwrap().unsqueeze(0).unwrap(),
+    );
+    let bare = Weights::from_var_builder(VarBuilder::from_tensors(bare, DType::F32, &Device::Cpu), "renamed in memory");
+    let io = io(dir, case);
+    let ids = tensor(&io, case, "inputs", "input_ids");
+    let mut out = Vec::new();
+    for (label, w) in [("", weights(dir, case)), (" (no text_model. prefix)", bare)] {
+        let model = SdTextEncoder::new(&w, &config).unwrap();
+        let o = model.forward(ids).unwrap();
+        for (role, ratio) in
+            check_outputs(&io, case, &[("last_hidden_state", &o.last_hidden_state), ("pooler_output", &o.pooled)])
+        {
+            out.push((format!("{role}{label}"), ratio));
+        }
+    }
+    out
+}
+
+/// The tokenizer case, with the tokenizer built by `make` (from `tokenizer.json` or from the
+/// legacy files); role names get `label` appended.
 fn run_tokenizer(dir: &Path, case: &Value) -> Vec<(String, f64)> {
+    let from_json = |p: ClipPadding| ClipTokenizer::from_file(&dir.join("tokenizer.json"), p).unwrap();
+    let from_legacy = |p: ClipPadding| ClipTokenizer::from_vocab_merges(dir).unwrap().with_padding(p);
+    assert_eq!(ClipTokenizer::from_vocab_merges(dir).unwrap().padding(), ClipPadding::Zero, "SD 2.1 pads with `!`");
+    let mut out = run_tokenizer_with(dir, case, " (tokenizer.json)", &from_json);
+    out.extend(run_tokenizer_with(dir, case, " (vocab.json + merges.txt)", &from_legacy));
+    out
+}
+
+fn run_tokenizer_with(
+    dir: &Path,
+    case: &Value,
+    label: &str,
+    make: &dyn Fn(ClipPadding) -> ClipTokenizer,
+) -> Vec<(String, f64)> {
     let io = io(dir, case);
     let prompts: Vec<&str> = case["prompts"].as_array().unwrap().iter().map(|p| p.as_str().unwrap()).collect();
     let mut out = Vec::new();
     for (role, padding) in [("input_ids", ClipPadding::Zero), ("input_ids_pad_eos", ClipPadding::EndOfText)] {
-        let tok = ClipTokenizer::from_file(&dir.join("tokenizer.json"), padding).unwrap();
+        let tok = make(padding);
         let want = tensor(&io, case, "outputs", role).to_dtype(DType::I64).unwrap().to_vec2::<i64>().unwrap();
         let mut mismatches = 0;
         for (p, w) in prompts.iter().zip(&want) {
@@ -155,21 +278,24 @@ fn run_tokenizer(dir: &Path, case: &Value) -> Vec<(String, f64)> {
                 mismatches += 1;
             }
         }
-        out.push((role.to_string(), f64::from(mismatches) * 1e9));
+        out.push((format!("{role}{label}"), f64::from(mismatches) * 1e9));
     }
     let want_len = tensor(&io, case, "outputs", "lengths").to_dtype(DType::I64).unwrap().to_vec1::<i64>().unwrap();
-    let tok = ClipTokenizer::from_file(&dir.join("tokenizer.json"), ClipPadding::Zero).unwrap();
+    let tok = make(ClipPadding::Zero);
     let bad = prompts
         .iter()
         .zip(&want_len)
         .filter(|(p, l)| {
-            let ids = tok.encode(p).unwrap();
-            ids.iter().position(|&t| t == artic3d_diffusion::END_OF_TEXT).map(|i| i as i64 + 1) != Some(**l)
+            let (ids, truncated) = tok.encode_with_info(p).unwrap();
+            // Truncated exactly when the text had more than 75 tokens: then EOS is the 77th id.
+            let len = ids.iter().position(|&t| t == artic3d_diffusion::END_OF_TEXT).map(|i| i as i64 + 1);
+            len != Some(**l) || (truncated && **l != 77)
         })
         .count();
-    out.push(("lengths".into(), bad as f64 * 1e9));
+    let n_truncated = prompts.iter().filter(|p| tok.encode_with_info(p).unwrap().1).count();
+    assert!(n_truncated >= 1, "the case's long prompts must be reported as truncated{label}");
+    out.push((format!("lengths{label}"), bad as f64 * 1e9));
     // The divergent prompts' `input_ids` are the transformers ids, which we follow.
-    let tok = ClipTokenizer::from_file(&dir.join("tokenizer.json"), ClipPadding::Zero).unwrap();
     let mut bad = 0;
     for d in case["divergent_prompts"].as_array().into_iter().flatten() {
         let want: Vec<u32> = d["input_ids"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap() as u32).collect();
@@ -179,7 +305,7 @@ fn run_tokenizer(dir: &Path, case: &Value) -> Vec<(String, f64)> {
             bad += 1;
         }
     }
-    out.push(("divergent_prompts".into(), f64::from(bad) * 1e9));
+    out.push((format!("divergent_prompts{label}"), f64::from(bad) * 1e9));
     out
 }
 
@@ -198,10 +324,10 @@ fn parity_with_reference_libraries() {
             "clip_text_proj" => run_clip_text_proj(&dir, &case),
             "tokenizer" => run_tokenizer(&dir, &case),
             "vit_dino" | "dinov2" => run_dino(&dir, &case),
-            k if PENDING.contains(&k) => {
-                eprintln!("PENDING parity case {} (kind `{k}`): model not implemented yet", dir.display());
-                continue;
-            }
+            "unet" => run_unet(&dir, &case),
+            "vae_encode" => run_vae_encode(&dir, &case),
+            "vae_decode" => run_vae_decode(&dir, &case),
+            "clip_text" => run_clip_text(&dir, &case),
             k => panic!("unknown parity kind `{k}` in {}", dir.display()),
         };
         ran += 1;
