@@ -277,3 +277,48 @@ impl SdUnet {
         Ok(self.conv_out.forward(&xs)?.to_dtype(out_dtype)?)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use candle_nn::VarMap;
+
+    use super::*;
+
+    /// The SD 2.1 block layout (four levels, two ResNets each, cross-attention on the first
+    /// three) at toy widths, with random weights: shapes through every level, odd sides too.
+    #[test]
+    fn four_levels_in_the_sd_layout_run() {
+        let json = r#"{"block_out_channels": [8, 16, 32, 32], "attention_head_dim": [1, 2, 4, 4],
+            "norm_num_groups": 4, "cross_attention_dim": 12, "use_linear_projection": true, "layers_per_block": 2,
+            "down_block_types": ["CrossAttnDownBlock2D", "CrossAttnDownBlock2D", "CrossAttnDownBlock2D", "DownBlock2D"],
+            "up_block_types": ["UpBlock2D", "CrossAttnUpBlock2D", "CrossAttnUpBlock2D", "CrossAttnUpBlock2D"]}"#;
+        let config = SdUnetConfig::from_json(json).unwrap();
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
+        let unet = SdUnet::new(&Weights::from_var_builder(vb, "random"), &config).unwrap();
+        let ctx = Tensor::randn(0f32, 1.0, (2, 5, 12), &Device::Cpu).unwrap();
+        for (h, w) in [(16, 16), (13, 10)] {
+            let z = Tensor::randn(0f32, 1.0, (2, 4, h, w), &Device::Cpu).unwrap();
+            let eps = unet.forward(&z, 250.0, &ctx).unwrap();
+            assert_eq!(eps.dims(), &[2, 4, h, w]);
+        }
+    }
+
+    /// Half-precision weights (the CUDA / Metal policy) give the float32 result to f16
+    /// accuracy, with float32 inputs and output.
+    #[test]
+    fn half_precision_weights_match_float32() {
+        let dir = artic3d_testkit::parity_case("unet");
+        let f32_unet = SdUnet::load(&dir, DType::F32, &Device::Cpu).unwrap();
+        let f16_unet = SdUnet::load(&dir, DType::F16, &Device::Cpu).unwrap();
+        assert_eq!(f16_unet.dtype(), DType::F16);
+        let z = Tensor::randn(0f32, 1.0, (1, 4, 8, 8), &Device::Cpu).unwrap();
+        let ctx = Tensor::randn(0f32, 1.0, (1, 77, 32), &Device::Cpu).unwrap();
+        let a = f32_unet.forward(&z, 981.0, &ctx).unwrap();
+        let b = f16_unet.forward(&z, 981.0, &ctx).unwrap();
+        assert_eq!(b.dtype(), DType::F32);
+        let rms = a.sqr().unwrap().mean_all().unwrap().sqrt().unwrap().to_scalar::<f32>().unwrap();
+        let err = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        assert!(err < 2e-2 * rms, "f16 vs f32: max error {err}, rms {rms}");
+    }
+}

@@ -1,0 +1,225 @@
+//! Times the Stable Diffusion 2.1-base networks on the CPU with full-size random weights built
+//! from `fixtures/manifests/sd21base_*` (no download), case for case as the PyTorch peer
+//! (`shared/tools/peers/bench.py`) times them, so the two can be compared side by side.
+//!
+//! ```sh
+//! cargo run --release -p artic3d-diffusion --example bench_sd                      # every case
+//! cargo run --release -p artic3d-diffusion --example bench_sd -- clip_text --runs 1
+//! cargo run --release -p artic3d-diffusion --example bench_sd -- --help
+//! ```
+//!
+//! Each case runs in a child process of this binary (one warm-up run, then `--runs` timed
+//! runs; the median is reported), so its peak memory (`VmHWM` of `/proc/self/status`, read by
+//! the child) is that case's alone.
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::Instant;
+
+use artic3d_diffusion::{SdTextEncoder, SdUnet, SdUnetConfig, SdVae, SdVaeConfig, Weights, sd_text_config};
+use candle_core::{DType, Device, Tensor};
+use candle_nn::VarBuilder;
+
+/// (name, alias, what): the names are the peer's (`bench.py`).
+const CASES: &[(&str, &str, &str)] = &[
+    ("unet_b2", "unet", "UNet, batch 2, 4×64×64 latents, 2×77×1024 context, t = 100"),
+    ("vae_enc512", "vae_encode", "VAE encode 1×3×512×512 (posterior moments + a sample)"),
+    ("vae_dec64", "vae_decode", "VAE decode 1×4×64×64 → 512×512"),
+    ("clip_text", "text_encoder", "text encoder (OpenCLIP-H text tower, 23 layers), 2×77 tokens"),
+];
+
+const USAGE: &str = "\
+bench_sd: CPU timings of the SD 2.1-base networks with full-size random weights
+
+USAGE: bench_sd [CASE ...] [--runs N] [--warmup 0|1]
+
+CASES (default: all; peer names of shared/tools/peers/bench.py, aliases in brackets):
+  unet_b2     [unet]          UNet, batch 2, 4x64x64 latents, 2x77x1024 context, t = 100
+  vae_enc512  [vae_encode]    VAE encode 1x3x512x512 (posterior moments + a sample)
+  vae_dec64   [vae_decode]    VAE decode 1x4x64x64
+  clip_text   [text_encoder]  text encoder, 2x77 tokens
+OPTIONS:
+  --runs N      timed runs per case (default 3); the median is reported
+  --warmup 0|1  untimed warm-up run (default 1)
+  --help        this text
+Each case runs in its own process; peak RSS is that process's VmHWM.";
+
+type AnyResult<T> = std::result::Result<T, Box<dyn std::error::Error>>;
+
+fn manifest_dir(arch: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/manifests").join(arch)
+}
+
+/// Random weights of the manifest's names and shapes: N(0, 0.02), norm weights 1 + N(0, 0.02).
+fn random_weights(arch: &str) -> AnyResult<Weights> {
+    let text = std::fs::read_to_string(manifest_dir(arch).join("manifest.json"))?;
+    let manifest: serde_json::Value = serde_json::from_str(&text)?;
+    let mut tensors = HashMap::new();
+    for (name, v) in manifest["tensors"].as_object().ok_or("manifest has no tensors")? {
+        if name.ends_with("position_ids") {
+            continue;
+        }
+        let shape: Vec<usize> =
+            v["shape"].as_array().ok_or("bad shape")?.iter().map(|d| d.as_u64().unwrap_or(0) as usize).collect();
+        let mut t = Tensor::randn(0f32, 0.02, shape.as_slice(), &Device::Cpu)?;
+        let is_norm = name.contains("norm") && !name.contains("proj");
+        if is_norm && name.ends_with(".weight") {
+            t = (t + 1.0)?;
+        }
+        tensors.insert(name.clone(), t);
+    }
+    Ok(Weights::from_var_builder(VarBuilder::from_tensors(tensors, DType::F32, &Device::Cpu), arch.to_string()))
+}
+
+fn randn(shape: &[usize]) -> AnyResult<Tensor> {
+    Ok(Tensor::randn(0f32, 1.0, shape, &Device::Cpu)?)
+}
+
+fn peak_rss_mib() -> f64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+        .map_or(f64::NAN, |kb| kb / 1024.0)
+}
+
+/// User + system CPU seconds of this process so far (`/proc/self/stat`, 100 ticks a second).
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let fields: Vec<&str> = stat.rsplit_once(')').map_or("", |(_, r)| r).split_whitespace().collect();
+    let tick = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
+    (tick(11) + tick(12)) / 100.0
+}
+
+/// The work of one case, run once per call.
+type Job = Box<dyn Fn() -> AnyResult<Tensor>>;
+
+fn job(case: &str) -> AnyResult<Job> {
+    Ok(match case {
+        "unet_b2" => {
+            let config = SdUnetConfig::from_file(&manifest_dir("sd21base_unet").join("config.json"))?;
+            let unet = SdUnet::new(&random_weights("sd21base_unet")?, &config)?;
+            let (x, ctx) = (randn(&[2, 4, 64, 64])?, randn(&[2, 77, 1024])?);
+            Box::new(move || Ok(unet.forward(&x, 100.0, &ctx)?))
+        }
+        "vae_enc512" => {
+            let config = SdVaeConfig::from_file(&manifest_dir("sd21base_vae").join("config.json"))?;
+            let vae = SdVae::new(&random_weights("sd21base_vae")?, &config)?;
+            let x = randn(&[1, 3, 512, 512])?.clamp(-1f32, 1f32)?;
+            Box::new(move || {
+                let (mean, std) = vae.encode_moments(&x)?;
+                Ok((&mean + (std * mean.randn_like(0.0, 1.0)?)?)?)
+            })
+        }
+        "vae_dec64" => {
+            let config = SdVaeConfig::from_file(&manifest_dir("sd21base_vae").join("config.json"))?;
+            let vae = SdVae::new(&random_weights("sd21base_vae")?, &config)?;
+            let z = randn(&[1, 4, 64, 64])?;
+            Box::new(move || Ok(vae.decode(&z)?))
+        }
+        "clip_text" => {
+            let config = sd_text_config(&manifest_dir("sd21base_text_encoder").join("config.json"))?;
+            let te = SdTextEncoder::new(&random_weights("sd21base_text_encoder")?, &config)?;
+            // Deterministic ids in the vocabulary (a linear congruential sequence).
+            let ids: Vec<u32> = (0..2 * 77u64).map(|i| ((i * 2_654_435_761 + 12345) % 49408) as u32).collect();
+            let ids = Tensor::from_vec(ids, (2, 77), &Device::Cpu)?;
+            Box::new(move || Ok(te.forward(&ids)?.last_hidden_state))
+        }
+        other => return Err(format!("unknown case {other}").into()),
+    })
+}
+
+fn child(case: &str, runs: usize, warmup: usize) -> AnyResult<()> {
+    let t0 = Instant::now();
+    let work = job(case)?;
+    eprintln!("{case}: built in {:.1} s", t0.elapsed().as_secs_f64());
+    let mut walls = Vec::new();
+    let mut cpus = Vec::new();
+    for i in (1 - warmup.min(1))..=runs {
+        let (t0, c0) = (Instant::now(), cpu_seconds());
+        let out = work()?;
+        let wall = t0.elapsed().as_secs_f64();
+        let cpu = cpu_seconds() - c0;
+        let finite = out.flatten_all()?.to_dtype(DType::F32)?.to_vec1::<f32>()?.iter().all(|v| v.is_finite());
+        if !finite {
+            return Err(format!("{case}: non-finite output").into());
+        }
+        let what = if i == 0 { "warm-up" } else { "run" };
+        eprintln!("{case} {what} {wall:.3} s wall, {cpu:.2} s CPU, output {:?}", out.dims());
+        if i > 0 {
+            walls.push(wall);
+            cpus.push(cpu);
+        }
+    }
+    walls.sort_by(f64::total_cmp);
+    cpus.sort_by(f64::total_cmp);
+    let list: Vec<String> = walls.iter().map(|w| format!("{w:.2}")).collect();
+    println!(
+        "RESULT {case} median={:.3} min={:.3} runs={} cpu={:.2} peak_mib={:.0}",
+        walls[walls.len() / 2],
+        walls[0],
+        list.join(","),
+        cpus[cpus.len() / 2],
+        peak_rss_mib()
+    );
+    Ok(())
+}
+
+fn main() -> AnyResult<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.iter().any(|a| a == "--help" || a == "-h") {
+        println!("{USAGE}");
+        return Ok(());
+    }
+    let mut runs = 3usize;
+    let mut warmup = 1usize;
+    let mut child_case = None;
+    let mut wanted = Vec::new();
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        let mut value = |flag: &str| it.next().cloned().ok_or_else(|| format!("{flag} needs a value\n\n{USAGE}"));
+        match a.as_str() {
+            "--runs" => runs = value("--runs")?.parse()?,
+            "--warmup" => warmup = value("--warmup")?.parse()?,
+            "--child" => child_case = Some(value("--child")?),
+            name => {
+                let Some(&(case, _, _)) = CASES.iter().find(|(c, alias, _)| *c == name || *alias == name) else {
+                    return Err(format!("unknown case or option `{name}`\n\n{USAGE}").into());
+                };
+                wanted.push(case);
+            }
+        }
+    }
+    let runs = runs.max(1);
+    if let Some(case) = child_case {
+        return child(&case, runs, warmup);
+    }
+    if wanted.is_empty() {
+        wanted = CASES.iter().map(|c| c.0).collect();
+    }
+    let exe = std::env::current_exe()?;
+    println!(
+        "SD 2.1-base (random weights, f32, CPU), {} rayon threads, median of {runs} run(s) after {warmup} warm-up run(s)",
+        rayon::current_num_threads()
+    );
+    println!();
+    println!("| case | what | median s | min s | runs s | median CPU s | peak RSS MiB |");
+    println!("|---|---|---|---|---|---|---|");
+    for (case, _, what) in CASES.iter().filter(|c| wanted.contains(&c.0)) {
+        let out = Command::new(&exe)
+            .args(["--child", case, "--runs", &runs.to_string(), "--warmup", &warmup.to_string()])
+            .output()?;
+        eprint!("{}", String::from_utf8_lossy(&out.stderr));
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        let Some(line) = stdout.lines().find(|l| l.starts_with("RESULT")) else {
+            println!("| {case} | {what} | failed ({}) | | | | |", out.status);
+            continue;
+        };
+        let kv: HashMap<&str, &str> = line.split_whitespace().filter_map(|w| w.split_once('=')).collect();
+        let cells = ["median", "min", "runs", "cpu", "peak_mib"].map(|k| kv.get(k).copied().unwrap_or("?"));
+        println!("| {case} | {what} | {} |", cells.join(" | "));
+    }
+    Ok(())
+}
