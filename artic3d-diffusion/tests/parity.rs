@@ -163,7 +163,20 @@ fn run_unet(dir: &Path, case: &Value) -> Vec<(String, f64)> {
     let x = tensor(&io, case, "inputs", "latents");
     let ctx = tensor(&io, case, "inputs", "encoder_hidden_states");
     let sample = model.forward(x, t, ctx).unwrap();
-    check_outputs(&io, case, &[("sample", &sample)])
+    let results = check_outputs(&io, case, &[("sample", &sample)]);
+    // `attention_head_dim` is the head count (diffusers' SD 2.x naming): reading it as the head
+    // width instead must fail the case, or the case would not pin the meaning down.
+    let mut other = config.clone();
+    for b in &mut other.unet.blocks {
+        b.attention_head_dim = b.out_channels / b.attention_head_dim;
+    }
+    if other.heads() != config.heads() {
+        let wrong = SdUnet::new(&weights(dir, case), &other).unwrap().forward(x, t, ctx).unwrap();
+        let ratio = compare("sample", &wrong, tensor(&io, case, "outputs", "sample"), case);
+        eprintln!("{} sample with attention_head_dim read as head width: {ratio:.3e} (must fail)", dir.display());
+        assert!(ratio > 10.0, "reading attention_head_dim as the head width passed too ({ratio})");
+    }
+    results
 }
 
 fn vae_config(dir: &Path, case: &Value) -> SdVaeConfig {

@@ -126,8 +126,8 @@ impl SdTextEncoder {
     /// ignored.
     ///
     /// # Errors
-    /// [`DiffusionError::Config`]-style problems of `config` as [`DiffusionError::Weights`]
-    /// naming the file; missing or wrong-shape tensors likewise, naming the tensor.
+    /// [`DiffusionError::Weights`] naming the file, for an unsupported `hidden_act` in
+    /// `config` or a missing / wrong-shape tensor (named too).
     pub fn new(weights: &Weights, config: &ClipTextConfig) -> Result<Self> {
         let activation = TextActivation::from_name(&config.hidden_act).ok_or_else(|| DiffusionError::Weights {
             path: weights.path().to_path_buf(),
