@@ -8,8 +8,8 @@ use crate::config::Loss;
 use crate::error::{CoreError, Result};
 use crate::losses::{
     canonical_prior_loss, feature_loss, global_prior_loss, inflation_loss, instance_prior_loss, laplacian_loss,
-    normal_consistency_loss, part_center_loss, pose_prior_loss, shape_prior_loss, silhouette_loss_in_frame, texture_init_loss,
-    texture_loss,
+    normal_consistency_loss, part_center_loss, pose_prior_loss, shape_prior_loss, silhouette_loss_in_frame,
+    texture_init_loss, texture_loss,
 };
 use crate::mlp::{FIRST_INSTANCE_LAYER, MLP_LAYERS};
 use crate::model::vec3_rows;

@@ -26,5 +26,6 @@ pub mod dass;
 pub mod noise;
 pub mod schedule;
 pub mod score;
+pub mod sd;
 pub mod sds;
 pub mod standin;
