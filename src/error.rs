@@ -78,6 +78,18 @@ pub enum Error {
         /// The images folder.
         images: PathBuf,
     },
+    /// `--prior dass` or `sds` without a Stable Diffusion folder.
+    #[error(
+        "the {prior} prior needs Stable Diffusion 2.1-base weights: give the downloaded folder \
+         (`OptimizerBuilder::stable_diffusion`, `--sd DIR`), or use `--prior auto` or `none`"
+    )]
+    PriorWithoutWeights {
+        /// The prior asked for.
+        prior: &'static str,
+    },
+    /// A diffusion prior without a class name for its prompt.
+    #[error("a diffusion prior needs the animal's class name for its prompt (`class_name`, `--class NAME`)")]
+    NoClassName,
     /// A DINO checkpoint of the other generation than the one asked for.
     #[error("{path}: is a {got:?} model, not {expected:?}")]
     DinoVariant {

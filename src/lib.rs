@@ -41,6 +41,7 @@
 
 mod error;
 mod optimizer;
+mod prior;
 pub mod run_folder;
 
 pub use artic3d_core as core;
@@ -50,6 +51,7 @@ pub use artic3d_render as render;
 pub use artic3d_skeleton as skeleton;
 pub use error::{Error, Result};
 pub use optimizer::{Optimizer, OptimizerBuilder, ProgressFn};
+pub use prior::{PriorChoice, enhance_with_stable_diffusion};
 
 /// Dependencies whose types appear in this crate's API, so embedders use matching versions.
 pub mod external {

@@ -4,13 +4,14 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-use artic3d_core::{Hooks, ImageSet, Progress, ReconstructConfig, Reconstruction};
-use artic3d_diffusion::{DinoExtractor, DinoVariant, ExtractMode};
+use artic3d_core::{Hooks, ImageSet, Prior, PriorReport, Progress, ReconstructConfig, Reconstruction};
+use artic3d_diffusion::{DinoExtractor, DinoVariant, ExtractMode, Guided};
 use artic3d_skeleton::Skeleton;
 use artic3d_skeleton::discover::{Discovery, DiscoveryConfig};
 use candle_core::Device;
 
 use crate::error::{Error, Result};
+use crate::prior::{PriorChoice, PriorModels};
 use crate::run_folder::{RunFile, RunReport, RunSetup};
 
 /// A progress callback.
@@ -47,6 +48,11 @@ pub struct OptimizerBuilder {
     device: Option<Device>,
     progress: Option<ProgressFn>,
     cancel: Option<Arc<AtomicBool>>,
+    prior: PriorChoice,
+    stable_diffusion: Option<PathBuf>,
+    class_name: Option<String>,
+    enhance: Option<bool>,
+    low_memory: bool,
 }
 
 /// A configured reconstruction, ready to [`Optimizer::run`].
@@ -60,6 +66,8 @@ pub struct Optimizer {
     device: Device,
     progress: Option<ProgressFn>,
     cancel: Option<Arc<AtomicBool>>,
+    prior: Option<PriorModels>,
+    notes: Vec<String>,
 }
 
 impl Optimizer {
@@ -111,7 +119,24 @@ impl Optimizer {
 
     /// What the run folder records besides the reconstruction.
     pub fn setup(&self) -> RunSetup<'_> {
-        RunSetup { file: self.run_file(), skeleton: &self.skeleton, discovery: self.discovery.as_ref() }
+        RunSetup {
+            file: self.run_file(),
+            skeleton: &self.skeleton,
+            discovery: self.discovery.as_ref(),
+            prior: self.prior_report(),
+        }
+    }
+
+    /// The diffusion prior of the run so far: mode, class, whether the photos were
+    /// enhanced, and notes (why a `PriorChoice::Auto` run has none, a truncated prompt).
+    pub fn prior_report(&self) -> PriorReport {
+        let mut r = self
+            .prior
+            .as_ref()
+            .map(|p| p.report.clone())
+            .unwrap_or_else(|| PriorReport { mode: "none".into(), ..Default::default() });
+        r.notes = self.notes.clone();
+        r
     }
 
     /// Runs every stage.
@@ -126,7 +151,29 @@ impl Optimizer {
             }
         };
         let hooks = Hooks { progress: Some(&cb), cancel: self.cancel.as_deref() };
-        Ok(artic3d_core::reconstruct(&self.inputs, &self.skeleton, &self.config, self.seed, &self.device, hooks)?)
+        let Some(p) = &self.prior else {
+            return Ok(artic3d_core::reconstruct(
+                &self.inputs,
+                &self.skeleton,
+                &self.config,
+                self.seed,
+                &self.device,
+                hooks,
+            )?);
+        };
+        p.with_nets(&self.device, |unet, vae| {
+            let guided = Guided::new(unet, p.uncond.clone(), p.cond_instance.clone(), self.config.prior.guidance)?;
+            let prior = Prior::new(p.mode, vae, &guided, self.config.prior.clone(), self.seed);
+            Ok(artic3d_core::reconstruct_with_prior(
+                &self.inputs,
+                &self.skeleton,
+                &self.config,
+                self.seed,
+                &self.device,
+                hooks,
+                Some(&prior),
+            )?)
+        })
     }
 
     /// Runs every stage and writes the run folder `out` ([`crate::run_folder::write`]);
@@ -215,6 +262,42 @@ impl OptimizerBuilder {
         self
     }
 
+    /// The diffusion prior (default: [`PriorChoice::None`]). DASS and SDS need
+    /// [`OptimizerBuilder::stable_diffusion`] and [`OptimizerBuilder::class_name`];
+    /// [`PriorChoice::Auto`] runs DASS when the weights load and goes on without a prior
+    /// (saying why in [`Optimizer::prior_report`]) when they do not.
+    pub fn prior(mut self, prior: PriorChoice) -> Self {
+        self.prior = prior;
+        self
+    }
+
+    /// A local Stable Diffusion 2.1-base download in the diffusers layout (`unet/`, `vae/`,
+    /// `text_encoder/`, `tokenizer/`), e.g. `stabilityai/stable-diffusion-2-1-base`.
+    pub fn stable_diffusion(mut self, dir: impl AsRef<Path>) -> Self {
+        self.stable_diffusion = Some(dir.as_ref().to_path_buf());
+        self
+    }
+
+    /// The animal's class name: the prompt is "A photo of NAME" (the instance stage uses the
+    /// part before the first `-`).
+    pub fn class_name(mut self, name: impl Into<String>) -> Self {
+        self.class_name = Some(name.into());
+        self
+    }
+
+    /// Whether a run with a prior first enhances the photos (spec §2.5; default: yes).
+    pub fn enhance(mut self, on: bool) -> Self {
+        self.enhance = Some(on);
+        self
+    }
+
+    /// Drop the Stable Diffusion networks between the enhancement and the instance stages
+    /// (they are read again from disk), for machines short of memory.
+    pub fn low_memory(mut self, on: bool) -> Self {
+        self.low_memory = on;
+        self
+    }
+
     /// The configuration (default: [`ReconstructConfig::fast`]).
     pub fn config(mut self, config: ReconstructConfig) -> Self {
         self.config = Some(config);
@@ -259,6 +342,14 @@ impl OptimizerBuilder {
         let config = self.config.unwrap_or_default();
         config.validate()?;
         let device = self.device.unwrap_or(Device::Cpu);
+        let mut notes = Vec::new();
+        let mut prior = PriorModels::open(
+            self.prior,
+            self.stable_diffusion.as_deref(),
+            self.class_name.as_deref(),
+            &device,
+            &mut notes,
+        )?;
         let inputs = match (&self.features, &self.dino) {
             (Some(dir), _) => {
                 let maps = artic3d_core::read_feature_dir(dir, &inputs.names())?;
@@ -275,6 +366,7 @@ impl OptimizerBuilder {
             }
             (None, None) => inputs,
         };
+        let user_masks = inputs.has_masks();
         let inputs = if inputs.has_masks() {
             inputs
         } else if inputs.features().is_some() {
@@ -282,6 +374,36 @@ impl OptimizerBuilder {
             inputs.with_masks(masks)?
         } else {
             return Err(Error::NoMasks { images: self.images.clone().unwrap_or_default() });
+        };
+        // Enhancement (spec §2.5): the rough masks guide it; everything after reads the
+        // enhanced photos — features computed here again, masks estimated again from them.
+        let inputs = match prior.as_mut() {
+            Some(p) if self.enhance.unwrap_or(true) => {
+                let enhanced = p.enhance(&inputs, &config.enhance, self.seed, &device)?;
+                let enhanced = match (&self.dino, inputs.features()) {
+                    (Some((path, _)), _) => {
+                        let dino = DinoExtractor::load(path, &device)?;
+                        let maps = artic3d_core::extract_features(&enhanced, &dino, ExtractMode::Standard, &|_, _| {})?;
+                        let e = enhanced.with_features(maps)?;
+                        if user_masks {
+                            e
+                        } else {
+                            let masks = artic3d_core::estimate_masks(&e, &config.semantics)?;
+                            e.with_masks(masks)?
+                        }
+                    }
+                    (None, Some(maps)) => {
+                        notes.push("the given features describe the photos before enhancement".into());
+                        enhanced.with_features(maps.to_vec())?
+                    }
+                    (None, None) => enhanced,
+                };
+                if self.low_memory {
+                    p.release();
+                }
+                enhanced
+            }
+            _ => inputs,
         };
         let mut discovery = None;
         let discovery_config = self.discovery_config.unwrap_or_default();
@@ -316,6 +438,8 @@ impl OptimizerBuilder {
             device,
             progress: self.progress,
             cancel: self.cancel,
+            prior,
+            notes,
         })
     }
 }

@@ -160,6 +160,9 @@ pub struct RunSetup<'a> {
     pub skeleton: &'a artic3d_skeleton::Skeleton,
     /// The skeleton discovery, for its overlay.
     pub discovery: Option<&'a Discovery>,
+    /// The diffusion prior's class, notes and enhancement (its mode and per-instance cost
+    /// come from the reconstruction).
+    pub prior: artic3d_core::PriorReport,
 }
 
 /// Writes the run folder of a reconstruction and returns the report. `seconds` is the
@@ -168,7 +171,12 @@ pub struct RunSetup<'a> {
 /// # Errors
 /// I/O, export and render errors.
 pub fn write(out: &Path, setup: &RunSetup<'_>, rec: &artic3d_core::Reconstruction, seconds: f64) -> Result<RunReport> {
-    let artefacts = RunArtefacts::new(rec, setup.file.config.export_level, seconds)?;
+    let mut artefacts = RunArtefacts::new(rec, setup.file.config.export_level, seconds)?;
+    let p = &mut artefacts.report.prior;
+    p.class.clone_from(&setup.prior.class);
+    p.notes.clone_from(&setup.prior.notes);
+    p.enhanced = setup.prior.enhanced;
+    p.enhance_seconds = setup.prior.enhance_seconds;
     create_dir(&out.join("renders"))?;
     let run_toml = out.join("run.toml");
     let text =

@@ -1,5 +1,6 @@
 //! Command-line interface: argument definitions and dispatch.
 
+mod enhance;
 mod eval;
 mod features;
 mod reconstruct;
@@ -26,6 +27,9 @@ enum Command {
     Render(render::RenderArgs),
     /// DINO features of a photo collection (feature files, masks, cluster overlays).
     Features(features::FeaturesArgs),
+    /// Enhance photos with Stable Diffusion (DASS, t = 100, 10 score steps), as the method
+    /// does before reconstructing.
+    Enhance(enhance::EnhanceArgs),
     /// Reconstruct articulated, textured models from a folder of photos and masks.
     Reconstruct(reconstruct::ReconstructArgs),
     /// Discover a skeleton from a collection's masks (skeleton.json + an overlay PNG).
@@ -43,6 +47,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Synth(a) => synth::run(a),
         Command::Render(a) => render::run(a),
         Command::Reconstruct(a) => reconstruct::run(a),
+        Command::Enhance(a) => enhance::run(a),
         Command::Skeleton(a) => skeleton::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Features(a) => features::run(a),

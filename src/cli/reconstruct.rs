@@ -17,6 +17,30 @@ enum Preset {
     Paper,
 }
 
+/// `--prior`.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub(crate) enum PriorArg {
+    /// No diffusion prior.
+    None,
+    /// DASS, the method (needs --sd and --class).
+    Dass,
+    /// Score distillation through the encoder, the baseline (needs --sd and --class).
+    Sds,
+    /// DASS when --sd is given and loads, else none (the run says why).
+    Auto,
+}
+
+impl From<PriorArg> for artic3d::PriorChoice {
+    fn from(p: PriorArg) -> Self {
+        match p {
+            PriorArg::None => Self::None,
+            PriorArg::Dass => Self::Dass,
+            PriorArg::Sds => Self::Sds,
+            PriorArg::Auto => Self::Auto,
+        }
+    }
+}
+
 #[derive(Debug, Args)]
 pub struct ReconstructArgs {
     /// Folder of input PNG images.
@@ -53,6 +77,24 @@ pub struct ReconstructArgs {
     /// Random seed (default: the --config run file's, else 0).
     #[arg(long)]
     seed: Option<u64>,
+    /// The diffusion prior of the instance stage (and the input enhancement before
+    /// everything else).
+    #[arg(long, value_enum, default_value = "auto")]
+    prior: PriorArg,
+    /// A local Stable Diffusion 2.1-base download (diffusers layout: unet/, vae/,
+    /// text_encoder/, tokenizer/).
+    #[arg(long)]
+    sd: Option<PathBuf>,
+    /// The animal's class name, for the prompt "A photo of NAME".
+    #[arg(long)]
+    class: Option<String>,
+    /// With a prior: do not enhance the input photos first.
+    #[arg(long)]
+    no_enhance: bool,
+    /// With a prior: drop the Stable Diffusion networks between the enhancement and the
+    /// instance stages (read again from disk), for machines short of memory.
+    #[arg(long)]
+    low_memory: bool,
     /// Output run folder.
     #[arg(long)]
     out: PathBuf,
@@ -102,6 +144,13 @@ pub fn run(a: ReconstructArgs) -> anyhow::Result<()> {
     if let Some(m) = &a.masks {
         builder = builder.masks(m);
     }
+    builder = builder.prior(a.prior.into()).enhance(!a.no_enhance).low_memory(a.low_memory);
+    if let Some(sd) = &a.sd {
+        builder = builder.stable_diffusion(sd);
+    }
+    if let Some(c) = &a.class {
+        builder = builder.class_name(c.clone());
+    }
     let opt = builder
         .progress(move |p| {
             if quiet {
@@ -128,6 +177,17 @@ pub fn run(a: ReconstructArgs) -> anyhow::Result<()> {
         })
         .build()?;
     let start = std::time::Instant::now();
+    let prior = opt.prior_report();
+    for n in &prior.notes {
+        eprintln!("note: {n}");
+    }
+    if !quiet && prior.mode != "none" {
+        let class = prior.class.as_deref().unwrap_or("?");
+        match prior.enhanced {
+            true => println!("prior: {} (\"{class}\"); photos enhanced in {:.1} s", prior.mode, prior.enhance_seconds),
+            false => println!("prior: {} (\"{class}\"); photos not enhanced", prior.mode),
+        }
+    }
     if let Some(d) = opt.discovery()
         && !quiet
     {

@@ -28,6 +28,12 @@ pub fn demo_images(dir: &Path, indices: &[usize]) {
 /// Writes a configuration small enough for a test (64 px, a handful of iterations per
 /// stage) to `dir/tiny.toml` and returns its path.
 pub fn tiny_config(dir: &Path) -> PathBuf {
+    tiny_config_with(dir, |_| {})
+}
+
+/// [`tiny_config`] with `edit` applied last.
+#[allow(dead_code)]
+pub fn tiny_config_with(dir: &Path, edit: impl FnOnce(&mut artic3d::ReconstructConfig)) -> PathBuf {
     let mut cfg = artic3d::ReconstructConfig::fast();
     cfg.size = 64;
     cfg.faces_per_pixel = 4;
@@ -42,7 +48,45 @@ pub fn tiny_config(dir: &Path) -> PathBuf {
         s.iters = 2;
         s.mesh_level = s.mesh_level.min(2);
     }
+    edit(&mut cfg);
     let path = dir.join("tiny.toml");
     std::fs::write(&path, artic3d::run_folder::config_to_toml(&cfg, 0).unwrap()).unwrap();
     path
+}
+
+/// Assembles a tiny Stable Diffusion folder in the diffusers layout under `dir/sd` from the
+/// random-weight parity fixtures (UNet, VAE, tokenizer as shipped; the text encoder's
+/// vocabulary widened to the real tokenizer's 49,408 ids with seeded random rows) and
+/// returns its path. Everything SD-shaped runs on it in seconds: it is the real loader and
+/// the real architectures, with weights that mean nothing.
+#[allow(dead_code)]
+pub fn tiny_stable_diffusion(dir: &Path) -> PathBuf {
+    use candle_core::{DType, Device, Tensor};
+    let sd = dir.join("sd");
+    let parity = root().join("fixtures/parity");
+    let copy = |from: &str, file: &str, to: &str| {
+        std::fs::create_dir_all(sd.join(to)).unwrap();
+        std::fs::copy(parity.join(from).join(file), sd.join(to).join(file)).unwrap();
+    };
+    copy("unet", "config.json", "unet");
+    copy("unet", "diffusion_pytorch_model.safetensors", "unet");
+    copy("vae_decode", "config.json", "vae");
+    copy("vae_decode", "diffusion_pytorch_model.safetensors", "vae");
+    for f in ["vocab.json", "merges.txt", "tokenizer_config.json", "special_tokens_map.json"] {
+        copy("tokenizer", f, "tokenizer");
+    }
+    let te = sd.join("text_encoder");
+    std::fs::create_dir_all(&te).unwrap();
+    let mut cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(parity.join("clip_text/config.json")).unwrap()).unwrap();
+    cfg["vocab_size"] = 49408.into();
+    cfg["eos_token_id"] = 49407.into();
+    std::fs::write(te.join("config.json"), serde_json::to_string_pretty(&cfg).unwrap()).unwrap();
+    let mut w = candle_core::safetensors::load(parity.join("clip_text/model.safetensors"), &Device::Cpu).unwrap();
+    let name = "text_model.embeddings.token_embedding.weight";
+    let hidden = w[name].dim(1).unwrap();
+    let rows: Vec<f32> = (0..49408 * hidden).map(|i| (((i * 7919) % 1000) as f32 / 1000.0 - 0.5) * 0.1).collect();
+    w.insert(name.into(), Tensor::from_vec(rows, (49408, hidden), &Device::Cpu).unwrap().to_dtype(DType::F32).unwrap());
+    candle_core::safetensors::save(&w, te.join("model.safetensors")).unwrap();
+    sd
 }
