@@ -10,7 +10,7 @@
 //! | [`render`] | `artic3d-render` | differentiable rasterizer (soft silhouette, layered RGB), hard render, cameras, glTF loading and skinning, dataset synthesis |
 //! | [`core`] | `artic3d-core` | articulated model, losses, joint and instance stages, a run's artefacts in memory ([`core::export`]), evaluation: PCK, IoU, CLIP ([`core::eval`]), discovery on the inputs ([`core::discovery`]) |
 //! | [`skeleton`] | `artic3d-skeleton` | skeleton type, JSON, validation, symmetry, discovery from masks |
-//! | [`diffusion`] | `artic3d-diffusion` | CLIP ViT-B/32 (SD 2.1, DINO and DASS: not yet) |
+//! | [`diffusion`] | `artic3d-diffusion` | CLIP ViT-B/32, DINO ViT-S/8 / DINOv2 and clustering, Stable Diffusion 2.1-base, the prior's machinery (schedule, guidance, DASS, SDS) |
 //!
 //! The facade itself holds no algorithm: the embeddable entry point [`Optimizer`] (a
 //! builder: images, masks, skeleton, config, seed, device, progress callback, cancel flag →

@@ -17,7 +17,10 @@ use std::path::PathBuf;
 use std::process::Command;
 use std::time::Instant;
 
-use artic3d_diffusion::{SdTextEncoder, SdUnet, SdUnetConfig, SdVae, SdVaeConfig, Weights, sd_text_config};
+use artic3d_diffusion::{
+    Dass, Guided, NoiseSchedule, NoiseSource, ScoreSteps, SdTextEncoder, SdUnet, SdUnetConfig, SdVae, SdVaeConfig,
+    Weights, sd_text_config,
+};
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
 
@@ -27,6 +30,7 @@ const CASES: &[(&str, &str, &str)] = &[
     ("vae_enc512", "vae_encode", "VAE encode 1×3×512×512 (posterior moments + a sample)"),
     ("vae_dec64", "vae_decode", "VAE decode 1×4×64×64 → 512×512"),
     ("clip_text", "text_encoder", "text encoder (OpenCLIP-H text tower, 23 layers), 2×77 tokens"),
+    ("dass", "enhance", "one DASS enhancement step: encode 512² + 10 × guided UNet batch 2 + decode"),
 ];
 
 const USAGE: &str = "\
@@ -39,6 +43,7 @@ CASES (default: all; peer names of shared/tools/peers/bench.py, aliases in brack
   vae_enc512  [vae_encode]    VAE encode 1x3x512x512 (posterior moments + a sample)
   vae_dec64   [vae_decode]    VAE decode 1x4x64x64
   clip_text   [text_encoder]  text encoder, 2x77 tokens
+  dass        [enhance]       one enhancement step (Dass::enhance): encode + 10 x UNet batch 2 + decode
 OPTIONS:
   --runs N      timed runs per case (default 3); the median is reported
   --warmup 0|1  untimed warm-up run (default 1)
@@ -126,6 +131,23 @@ fn job(case: &str) -> AnyResult<Job> {
             let ids: Vec<u32> = (0..2 * 77u64).map(|i| ((i * 2_654_435_761 + 12345) % 49408) as u32).collect();
             let ids = Tensor::from_vec(ids, (2, 77), &Device::Cpu)?;
             Box::new(move || Ok(te.forward(&ids)?.last_hidden_state))
+        }
+        "dass" => {
+            // The code path `artic3d enhance` runs: background noise, encode (a posterior
+            // sample), 10 guided score steps at t = 100, decode.
+            let unet_cfg = SdUnetConfig::from_file(&manifest_dir("sd21base_unet").join("config.json"))?;
+            let unet = SdUnet::new(&random_weights("sd21base_unet")?, &unet_cfg)?;
+            let vae_cfg = SdVaeConfig::from_file(&manifest_dir("sd21base_vae").join("config.json"))?;
+            let vae = SdVae::new(&random_weights("sd21base_vae")?, &vae_cfg)?;
+            let (uncond, cond) = (randn(&[1, 77, 1024])?, randn(&[1, 77, 1024])?);
+            let x = randn(&[1, 3, 512, 512])?.affine(0.2, 0.5)?.clamp(0f32, 1f32)?;
+            let mask = Tensor::ones((1, 1, 512, 512), DType::F32, &Device::Cpu)?;
+            Box::new(move || {
+                let guided = Guided::new(&unet, uncond.clone(), cond.clone(), 12.0)?;
+                let schedule = NoiseSchedule::stable_diffusion();
+                let dass = Dass { codec: &vae, score: &guided, schedule: &schedule };
+                Ok(dass.enhance(&x, &mask, 0.05, &ScoreSteps::enhancement(), &mut NoiseSource::new(0))?)
+            })
         }
         other => return Err(format!("unknown case {other}").into()),
     })

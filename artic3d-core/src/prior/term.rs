@@ -55,7 +55,7 @@ pub fn render_random_views(step: &Step<'_>, prior: &Prior<'_>, views: &RandomVie
 pub fn dass_term(step: &Step<'_>) -> Result<Option<Tensor>> {
     let Some(prior) = step.ctx.prior else { return Ok(None) };
     let cfg = &prior.config;
-    if cfg.every == 0 || step.iteration % cfg.every != 0 {
+    if cfg.every == 0 || !step.iteration.is_multiple_of(cfg.every) {
         return Ok(None);
     }
     let start = Instant::now();

@@ -1,5 +1,5 @@
 //! The per-instance stages of spec §9.1 (I1 shape, I2 texture initialisation, I3 shape +
-//! texture; I3 without its diffusion term until the diffusion prior lands). Camera, global
+//! texture, with the `dass` term when the run has a prior). Camera, global
 //! pose, bone rotations and part codes stay as the joint stages left them; each instance
 //! gets its own copy of the part MLPs, of which only layers 5–9 train, and its own texture.
 

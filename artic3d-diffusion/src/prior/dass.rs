@@ -165,7 +165,12 @@ impl Dass<'_> {
 /// Images must be `[B, 3, H, W]` with H and W multiples of the codec's downscale.
 pub(crate) fn check_images(x: &Tensor, downscale: usize) -> Result<()> {
     let dims = x.dims();
-    if dims.len() != 4 || dims[1] != 3 || dims[2] % downscale != 0 || dims[3] % downscale != 0 || dims[2] == 0 {
+    if dims.len() != 4
+        || dims[1] != 3
+        || !dims[2].is_multiple_of(downscale)
+        || !dims[3].is_multiple_of(downscale)
+        || dims[2] == 0
+    {
         return Err(DiffusionError::Input(format!(
             "images must be [B, 3, H, W] with H and W multiples of {downscale}, got {dims:?}"
         )));

@@ -4,9 +4,9 @@
 //! update alone (T-DASS), and SDS through the encoder (the Hi-LASSIE+ baseline).
 //!
 //! Everything here works against two traits, so the machinery runs — and is tested — with
-//! any denoiser and any autoencoder: [`ScoreModel`] (ε̂ of a noisy latent) and
-//! [`LatentCodec`] (images ↔ latents). Stable Diffusion implements them; so does
-//! [`PointMassDenoiser`], the exact score of a single known latent, whose answer is known.
+//! any denoiser and any autoencoder: [`ScoreModel`](crate::ScoreModel) (ε̂ of a noisy latent) and
+//! [`LatentCodec`](crate::LatentCodec) (images ↔ latents). Stable Diffusion implements them; so does
+//! [`PointMassDenoiser`](crate::PointMassDenoiser), the exact score of a single known latent, whose answer is known.
 //!
 //! ```
 //! use artic3d_diffusion::{NoiseSchedule, NoiseSource, PointMassDenoiser, ScoreSteps, update_latents};
