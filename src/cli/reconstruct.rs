@@ -206,6 +206,17 @@ pub fn run(a: ReconstructArgs) -> anyhow::Result<()> {
     }
     let summary = artic3d::run_folder::write(&a.out, &opt.setup(), &rec, start.elapsed().as_secs_f64())?;
     println!("wrote {}", a.out.display());
+    if summary.prior.mode != "none" {
+        let calls: usize = summary.prior.instances.iter().map(|i| i.calls).sum();
+        let secs: f64 = summary.prior.instances.iter().map(|i| i.seconds).sum();
+        let peak = summary.prior.instances.iter().filter_map(|i| i.peak_rss_bytes).max().unwrap_or(0);
+        println!(
+            "prior {}: {calls} critic calls over {} instances, {secs:.1} s, peak memory {:.2} GB",
+            summary.prior.mode,
+            summary.prior.instances.len(),
+            peak as f64 / 1e9
+        );
+    }
     println!(
         "mean silhouette IoU {:.4} over {} images, {:.1} s",
         summary.mean_iou,
