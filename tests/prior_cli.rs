@@ -44,6 +44,23 @@ fn report(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("run/report.json")).unwrap()).unwrap()
 }
 
+/// `artic3d enhance` on `dir/images` + `dir/masks` with the folder `sd`, into `dir/out`.
+fn enhance(dir: &Path, sd: &Path, out: &str, extra: &[&str]) -> std::process::Output {
+    bin()
+        .args(["enhance", "--class", "fox"])
+        .arg("--images")
+        .arg(dir.join("images"))
+        .arg("--masks")
+        .arg(dir.join("masks"))
+        .arg("--sd")
+        .arg(sd)
+        .arg("--out")
+        .arg(dir.join(out))
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
 fn stderr(out: &std::process::Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
@@ -53,20 +70,7 @@ fn enhance_writes_same_size_photos_deterministically() {
     let dir = scratch("enhance");
     common::demo_images(&dir, &[0, 1]);
     let sd = tiny_stable_diffusion(&dir);
-    let run = |out: &str| {
-        bin()
-            .args(["enhance", "--class", "fox", "--resolution", "32", "--seed", "5"])
-            .arg("--images")
-            .arg(dir.join("images"))
-            .arg("--masks")
-            .arg(dir.join("masks"))
-            .arg("--sd")
-            .arg(&sd)
-            .arg("--out")
-            .arg(dir.join(out))
-            .output()
-            .unwrap()
-    };
+    let run = |out: &str| enhance(&dir, &sd, out, &["--resolution", "32", "--seed", "5"]);
     let out = run("a");
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(run("b").status.success());
@@ -88,18 +92,7 @@ fn enhance_names_what_is_missing() {
     common::demo_images(&dir, &[0]);
     let sd = tiny_stable_diffusion(&dir);
     std::fs::remove_file(sd.join("unet/diffusion_pytorch_model.safetensors")).unwrap();
-    let out = bin()
-        .args(["enhance", "--class", "fox"])
-        .arg("--images")
-        .arg(dir.join("images"))
-        .arg("--masks")
-        .arg(dir.join("masks"))
-        .arg("--sd")
-        .arg(&sd)
-        .arg("--out")
-        .arg(dir.join("out"))
-        .output()
-        .unwrap();
+    let out = enhance(&dir, &sd, "out", &[]);
     assert!(!out.status.success());
     assert!(stderr(&out).contains("unet"), "{}", stderr(&out));
     assert!(!dir.join("out").exists(), "nothing written on failure");

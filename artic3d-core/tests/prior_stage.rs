@@ -4,8 +4,8 @@
 //! seed. The stand-in codec is linear (2×2 pooling), so nothing here needs weights.
 
 use artic3d_core::{
-    ArticulatedModel, Hooks, ImageSet, InputImage, Loss, Observations, Prior, PriorConfig, PriorMode, RunContext,
-    SphereMesh, StageConfig, UvSampler, Variable, refine_instance,
+    ArticulatedModel, Hooks, ImageSet, Loss, Observations, Prior, PriorConfig, PriorMode, RunContext, SphereMesh,
+    StageConfig, UvSampler, Variable, refine_instance,
 };
 use artic3d_diffusion::{LatentCodec, NoiseSchedule, NoiseSource, PointMassDenoiser, Result as DResult};
 use artic3d_skeleton::Skeleton;
@@ -31,22 +31,10 @@ impl LatentCodec for PoolCodec {
 const TARGET: [f32; 3] = [0.9, 0.2, 0.1];
 const RES: usize = 32;
 
+mod common;
+
 fn setup() -> (Skeleton, ImageSet) {
-    let sk = Skeleton::new(
-        vec![[0.0, 0.0, 0.0], [0.0, -0.2, 0.1], [0.0, -0.2, -0.1]],
-        vec![0, 0, 0],
-        vec![0, 0],
-        vec![0.3, 0.3],
-        vec![1.2, 1.2],
-    )
-    .unwrap();
-    let size = 48u32;
-    let mask: Vec<f32> = (0..size * size)
-        .map(|p| if (12..36).contains(&(p % size)) && (16..32).contains(&(p / size)) { 1.0 } else { 0.0 })
-        .collect();
-    let img =
-        InputImage { name: "a".into(), rgb: vec![0.5; (size * size * 3) as usize], mask, width: size, height: size };
-    (sk, ImageSet::new(vec![img]).unwrap())
+    common::rectangle_setup(&["a"])
 }
 
 fn i3(iters: usize) -> StageConfig {

@@ -5,29 +5,17 @@ use std::sync::Mutex;
 use std::sync::atomic::AtomicBool;
 
 use artic3d_core::{
-    ArticulatedModel, CoreError, Hooks, ImageSet, InputImage, Loss, Observations, ReconstructConfig, RunContext,
-    StageConfig, Subject, run_stage,
+    ArticulatedModel, CoreError, Hooks, ImageSet, Loss, Observations, ReconstructConfig, RunContext, StageConfig,
+    Subject, run_stage,
 };
 use artic3d_skeleton::Skeleton;
 use candle_core::{Device, Tensor};
 use rand::SeedableRng;
 
+mod common;
+
 fn setup() -> (Skeleton, ImageSet) {
-    let sk = Skeleton::new(
-        vec![[0.0, 0.0, 0.0], [0.0, -0.2, 0.1], [0.0, -0.2, -0.1]],
-        vec![0, 0, 0],
-        vec![0, 0],
-        vec![0.3, 0.3],
-        vec![1.2, 1.2],
-    )
-    .unwrap();
-    let size = 48u32;
-    let mask: Vec<f32> = (0..size * size)
-        .map(|p| if (12..36).contains(&(p % size)) && (16..32).contains(&(p / size)) { 1.0 } else { 0.0 })
-        .collect();
-    let img =
-        InputImage { name: "a".into(), rgb: vec![0.5; (size * size * 3) as usize], mask, width: size, height: size };
-    (sk, ImageSet::new(vec![img.clone(), InputImage { name: "b".into(), ..img }]).unwrap())
+    common::rectangle_setup(&["a", "b"])
 }
 
 #[test]

@@ -35,3 +35,32 @@ pub fn check_gradient(x: &Var, f: impl Fn(&Tensor) -> Tensor, h: f64, tol: f64) 
 pub fn value(t: &Tensor) -> f64 {
     t.to_dtype(DType::F64).unwrap().to_scalar::<f64>().unwrap()
 }
+
+/// A two-bone skeleton and one or more 48² images of a grey rectangle with its mask (`names`),
+/// for stage tests that need a model and observations but no real data.
+#[allow(dead_code)]
+pub fn rectangle_setup(names: &[&str]) -> (artic3d_skeleton::Skeleton, artic3d_core::ImageSet) {
+    let sk = artic3d_skeleton::Skeleton::new(
+        vec![[0.0, 0.0, 0.0], [0.0, -0.2, 0.1], [0.0, -0.2, -0.1]],
+        vec![0, 0, 0],
+        vec![0, 0],
+        vec![0.3, 0.3],
+        vec![1.2, 1.2],
+    )
+    .unwrap();
+    let size = 48u32;
+    let mask: Vec<f32> = (0..size * size)
+        .map(|p| if (12..36).contains(&(p % size)) && (16..32).contains(&(p / size)) { 1.0 } else { 0.0 })
+        .collect();
+    let images = names
+        .iter()
+        .map(|n| artic3d_core::InputImage {
+            name: (*n).into(),
+            rgb: vec![0.5; (size * size * 3) as usize],
+            mask: mask.clone(),
+            width: size,
+            height: size,
+        })
+        .collect();
+    (sk, artic3d_core::ImageSet::new(images).unwrap())
+}
