@@ -206,7 +206,7 @@ pub fn write_artefacts(out: &Path, a: &RunArtefacts) -> Result<()> {
     write_atomic(&out.join("shared.glb"), &glb_bytes(&a.shared, GENERATOR)?)?;
     for i in &a.instances {
         let name = &i.name;
-        write_atomic(&inst.join(format!("{name}.glb")), &glb_bytes(&i.mesh, GENERATOR)?)?;
+        write_atomic(&inst.join(format!("{name}.glb")), &i.glb(GENERATOR)?)?;
         for (az, view) in NOVEL_VIEW_AZIMUTHS.iter().zip(&i.novel_views) {
             write_png(&renders.join(format!("{name}_view_{az:03}.png")), view)?;
         }

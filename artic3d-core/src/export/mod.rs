@@ -1,9 +1,11 @@
 //! Exported meshes and a run's artefacts in memory: the rig of an instance (or the rest
-//! pose), skinned GLB bytes, OBJ + MTL + texture atlas, the instance camera and record,
+//! pose), skinned GLB bytes (vertex-coloured, or textured with the baked atlas), OBJ + MTL +
+//! texture atlas, the instance camera and record,
 //! part overlays, novel views, the run report and the parameter tensors
 //! ([`RunArtefacts`]). Nothing here writes files; the `artic3d` crate maps these onto a
 //! run folder.
 
+mod atlas;
 mod glb;
 mod obj;
 mod record;
@@ -11,7 +13,9 @@ mod rig;
 mod run;
 
 pub use crate::texture::sample_vertex_colors;
-pub use glb::glb_bytes;
+pub use atlas::{ATLAS_CELL, FaceAtlas, face_atlas};
+pub(crate) use glb::assemble_glb;
+pub use glb::{glb_bytes, textured_glb_bytes};
 pub use obj::{ObjFiles, obj_files};
 pub use record::InstanceRecord;
 pub use rig::{ExportMesh, PART_COLORS, RigNode, instance_camera, instance_mesh, rest_mesh};

@@ -79,6 +79,15 @@ impl InstanceArtefacts {
     pub fn obj(&self) -> ObjFiles {
         obj_files(&self.mesh, &self.name)
     }
+
+    /// The mesh as a textured, rigged GLB ([`super::textured_glb_bytes`] with the atlas of
+    /// [`Self::obj`]); `generator` goes into the file's `asset.generator`.
+    ///
+    /// # Errors
+    /// Export errors.
+    pub fn glb(&self, generator: &str) -> Result<Vec<u8>> {
+        super::textured_glb_bytes(&self.mesh, &super::face_atlas(&self.mesh), generator)
+    }
 }
 
 /// Everything a reconstruction produces, in memory.
