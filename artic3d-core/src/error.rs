@@ -14,6 +14,9 @@ pub enum CoreError {
     /// An error from the renderer.
     #[error(transparent)]
     Render(#[from] artic3d_render::RenderError),
+    /// Animation input or output is unusable (sequences, keyframe files, GIF, glTF channels).
+    #[error(transparent)]
+    Animation(#[from] crate::animation::AnimationError),
     /// An error in the skeleton.
     #[error(transparent)]
     Skeleton(#[from] artic3d_skeleton::SkeletonError),

@@ -5,6 +5,7 @@
 //! exports and evaluation.
 #![deny(missing_docs)]
 
+pub mod animation;
 mod config;
 mod data;
 pub mod discovery;
