@@ -67,6 +67,24 @@ pub enum Error {
         /// The `instances/` folder.
         path: PathBuf,
     },
+    /// A run folder has no instance of that name.
+    #[error("{run}: no instance {name:?} (instances/{name}.json); the run has: {}", available.join(", "))]
+    UnknownInstance {
+        /// The run folder.
+        run: PathBuf,
+        /// The name asked for.
+        name: String,
+        /// The instances the run has.
+        available: Vec<String>,
+    },
+    /// A run folder's file holds something other than the run folder's format.
+    #[error("{path}: {message}")]
+    RunContents {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
     /// The builder was given no images.
     #[error("no images given (`OptimizerBuilder::images` or `inputs`)")]
     NoImages,

@@ -18,9 +18,10 @@
 //! ([`run_folder`]: writing [`core::export::RunArtefacts`] as files, `run.toml`, reading
 //! instances back for [`run_folder::evaluate_run`]) and its [`Error`] type. Exports,
 //! overlays, novel views, evaluation (PCK, IoU, CLIP) and the discovery glue are in
-//! [`core`] ([`core::export`], [`core::eval`], [`core::discovery`]). The `artic3d` binary
-//! (feature `cli`, on by default) offers `artic3d reconstruct`, `eval`, `skeleton`, `synth`
-//! and `render`; see the README.
+//! [`core`] ([`core::export`], [`core::eval`], [`core::discovery`], [`core::animation`]);
+//! [`animate`] animates a run folder's instance. The `artic3d` binary (feature `cli`, on by
+//! default) offers `artic3d reconstruct`, `eval`, `animate`, `skeleton`, `synth` and
+//! `render`; see the README.
 //!
 //! ```no_run
 //! let report = artic3d::Optimizer::builder()
@@ -39,6 +40,7 @@
 //! - `cuda`, `metal`: forwarded to Candle.
 #![deny(missing_docs)]
 
+pub mod animate;
 mod error;
 mod optimizer;
 mod prior;

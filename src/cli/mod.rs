@@ -1,5 +1,6 @@
 //! Command-line interface: argument definitions and dispatch.
 
+mod animate;
 mod enhance;
 mod eval;
 mod features;
@@ -32,6 +33,9 @@ enum Command {
     Enhance(enhance::EnhanceArgs),
     /// Reconstruct articulated, textured models from a folder of photos and masks.
     Reconstruct(reconstruct::ReconstructArgs),
+    /// Animate an instance of a run folder: PNG frames, an animated GIF and a GLB with
+    /// rotation channels (the reference's sequence, --to another instance, or --keys).
+    Animate(animate::AnimateArgs),
     /// Discover a skeleton from a collection's masks (skeleton.json + an overlay PNG).
     Skeleton(skeleton::SkeletonArgs),
     /// Evaluate a run folder: keypoint-transfer PCK, mask IoU, CLIP similarity (eval.json).
@@ -50,6 +54,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Enhance(a) => enhance::run(a),
         Command::Skeleton(a) => skeleton::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Animate(a) => animate::run(a),
         Command::Features(a) => features::run(a),
         Command::StandinFeatures(a) => standin::run(a),
     }

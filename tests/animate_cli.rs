@@ -1,0 +1,195 @@
+//! `artic3d animate` on a tiny run folder: the reference sequence, interpolation to another
+//! instance, a keyframe file, the T-DASS flag, glTF channels that replay the library's
+//! frames, and bad input that writes nothing.
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+mod common;
+
+use artic3d::animate::{AnimateOptions, Motion, animate, read_record};
+use artic3d::core::animation::{crop_camera, render_silhouette};
+use artic3d::render::asset::Asset;
+use common::{bin, root, tiny_config};
+
+/// One tiny two-image run shared by the tests of this file.
+fn run_folder() -> &'static Path {
+    static RUN: OnceLock<PathBuf> = OnceLock::new();
+    RUN.get_or_init(|| {
+        let dir = common::scratch("anim", "run");
+        common::demo_images(&dir, &[0, 1]);
+        let cfg = tiny_config(&dir);
+        let out = bin()
+            .arg("reconstruct")
+            .arg("--images")
+            .arg(dir.join("images"))
+            .arg("--masks")
+            .arg(dir.join("masks"))
+            .arg("--skeleton")
+            .arg(root().join("examples/data/fox/skeleton.json"))
+            .arg("--config")
+            .arg(&cfg)
+            .arg("--out")
+            .arg(dir.join("run"))
+            .arg("--quiet")
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        dir.join("run")
+    })
+}
+
+fn animate_cli(out: &Path, extra: &[&str]) -> std::process::Output {
+    bin().arg("animate").arg("--run").arg(run_folder()).arg("--out").arg(out).args(extra).output().unwrap()
+}
+
+fn validate(glbs: &[PathBuf]) {
+    if let Some(validator) = std::env::var_os("ARTIC3D_GLTF_VALIDATOR") {
+        let out = std::process::Command::new("node").arg(validator).args(glbs).output().unwrap();
+        assert!(out.status.success(), "glTF-Validator: {}", String::from_utf8_lossy(&out.stdout));
+    } else {
+        eprintln!("SKIPPED the Khronos glTF-Validator check: set ARTIC3D_GLTF_VALIDATOR (.ci/run does)");
+    }
+}
+
+fn iou(a: &[f32], b: &[f32]) -> f64 {
+    let inter = a.iter().zip(b).filter(|(x, y)| **x > 0.5 && **y > 0.5).count() as f64;
+    let union = a.iter().zip(b).filter(|(x, y)| **x > 0.5 || **y > 0.5).count() as f64;
+    if union == 0.0 { 0.0 } else { inter / union }
+}
+
+#[test]
+fn reference_sequence_writes_frames_gif_and_an_animated_textured_glb() {
+    let out = common::scratch("anim", "reference").join("out");
+    let o = animate_cli(&out, &["--instance", "0000", "--frames", "6", "--size", "64"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // 6 poses played ping-pong: 10 frames.
+    for i in 0..10 {
+        assert!(out.join(format!("frames/{i:04}.png")).is_file(), "missing frame {i}");
+    }
+    assert!(!out.join("frames/0010.png").exists());
+    let gif = std::fs::File::open(out.join("animation.gif")).unwrap();
+    let decoder = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(gif)).unwrap();
+    let frames = image::AnimationDecoder::into_frames(decoder).collect_frames().unwrap();
+    assert_eq!(frames.len(), 10);
+    assert_eq!(frames[0].buffer().dimensions(), (64, 64));
+    let glb = out.join("0000_animated.glb");
+    let doc = gltf::Gltf::open(&glb).unwrap();
+    let anim = doc.animations().next().expect("an animation");
+    let sk = artic3d::skeleton::Skeleton::from_json_file(run_folder().join("skeleton.json")).unwrap();
+    assert_eq!(anim.channels().count(), sk.num_bones());
+    for ch in anim.channels() {
+        assert_eq!(ch.sampler().interpolation(), gltf::animation::Interpolation::Linear);
+        assert_eq!(ch.target().property(), gltf::animation::Property::Rotation);
+    }
+    // The instance GLB is textured (embedded atlas, TEXCOORD_0) and keeps its rig.
+    let inst = run_folder().join("instances/0000.glb");
+    let idoc = gltf::Gltf::open(&inst).unwrap();
+    let prim = idoc.meshes().next().unwrap().primitives().next().unwrap();
+    assert!(prim.get(&gltf::Semantic::TexCoords(0)).is_some());
+    assert!(prim.material().pbr_metallic_roughness().base_color_texture().is_some());
+    assert_eq!(idoc.skins().next().unwrap().joints().count(), sk.num_joints());
+    validate(&[inst, glb.clone()]);
+    // Every frame replayed from the glTF channels has the library's vertices and silhouette.
+    let lib = animate(run_folder(), "0000", &AnimateOptions { frames: 6, size: 64, ..Default::default() }).unwrap();
+    assert_eq!(lib.frames.len(), 10);
+    check_replay(&glb, "0000", &lib);
+}
+
+/// Frame k replayed from the GLB's channels (re-imported with the gltf crate, skinned) has
+/// the library's vertices and hard silhouette.
+fn check_replay(glb: &Path, name: &str, lib: &artic3d::core::animation::AnimatedInstance) {
+    let asset = Asset::load(glb).unwrap();
+    let record = read_record(run_folder(), name).unwrap();
+    let cam = crop_camera(&record, 128);
+    for (k, &t) in lib.times.iter().enumerate() {
+        let skinned = asset.pose(Some(0), t as f32);
+        let d = skinned.iter().zip(&lib.vertices[k]).map(|(a, b)| (*a - *b).length()).fold(0f32, f32::max);
+        assert!(d < 1e-3, "frame {k}: glTF playback is {d} from the library's vertices");
+        let a = render_silhouette(&asset, &skinned, &cam, 128).unwrap();
+        let b = render_silhouette(&asset, &lib.vertices[k], &cam, 128).unwrap();
+        let v = iou(&a, &b);
+        assert!(v >= 0.999, "frame {k}: silhouette IoU {v}");
+    }
+}
+
+#[test]
+fn interpolation_keyframes_and_the_tdass_flag() {
+    let dir = common::scratch("anim", "motions");
+    let o = animate_cli(&dir.join("to"), &["--instance", "0000", "--to", "0001", "--frames", "4", "--size", "32"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(dir.join("to/frames/0005.png").is_file() && !dir.join("to/frames/0006.png").exists());
+    // The last distinct frame has instance 0001's pose.
+    let lib = animate(run_folder(), "0000", &AnimateOptions { motion: Motion::To("0001".into()), frames: 4, size: 32 })
+        .unwrap();
+    assert_eq!(lib.frames.len(), 6);
+    let sk = artic3d::skeleton::Skeleton::from_json_file(run_folder().join("skeleton.json")).unwrap();
+    let bone = artic3d::core::animation::bone_names(&sk)[3].clone();
+    let keys = dir.join("keys.json");
+    let text =
+        format!(r#"{{"keys": [{{"time": 0}}, {{"time": 0.4, "bones": {{"{bone}": [0, 40, 0]}}}}, {{"time": 1.2}}]}}"#);
+    std::fs::write(&keys, text).unwrap();
+    let o = animate_cli(
+        &dir.join("keys"),
+        &[
+            "--instance",
+            "0001",
+            "--keys",
+            keys.to_str().unwrap(),
+            "--frames",
+            "5",
+            "--size",
+            "32",
+            "--tdass",
+            "--sd",
+            "nowhere",
+        ],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("T-DASS (--tdass) is not implemented yet"));
+    assert!(dir.join("keys/frames/0004.png").is_file() && !dir.join("keys/frames/0005.png").exists());
+    assert!(dir.join("keys/0001_animated.glb").is_file() && dir.join("keys/animation.gif").is_file());
+    // A 40° swing of one bone: the frames differ, and the GLB replays them.
+    let lib =
+        animate(run_folder(), "0001", &AnimateOptions { motion: Motion::Keys(keys.clone()), frames: 5, size: 32 })
+            .unwrap();
+    assert_eq!(lib.times.len(), 5);
+    assert!((lib.times[4] - 1.2).abs() < 1e-9);
+    assert_ne!(lib.frames[0], lib.frames[1]);
+    check_replay(&dir.join("keys/0001_animated.glb"), "0001", &lib);
+    validate(&[dir.join("to/0000_animated.glb"), dir.join("keys/0001_animated.glb")]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_input_gets_typed_errors_and_writes_nothing() {
+    let dir = common::scratch("anim", "bad");
+    let out = dir.join("out");
+    let write = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    let unknown_bone = write("bone.json", r#"{"keys": [{"time": 0, "bones": {"no_such_bone": [0, 1, 0]}}]}"#);
+    let unsorted = write("unsorted.json", r#"{"keys": [{"time": 1}, {"time": 0.5}]}"#);
+    let nan = write("nan.json", r#"{"keys": [{"time": NaN}]}"#);
+    let negative = write("negative.json", r#"{"keys": [{"time": -1}]}"#);
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["--instance", "9999"], "no instance \"9999\""),
+        (vec!["--instance", "0000", "--to", "nope"], "no instance \"nope\""),
+        (vec!["--instance", "0000", "--keys", &unknown_bone], "names bone \"no_such_bone\""),
+        (vec!["--instance", "0000", "--keys", &unsorted], "times must increase"),
+        (vec!["--instance", "0000", "--keys", &nan], "nan.json"),
+        (vec!["--instance", "0000", "--keys", &negative], "not a finite number ≥ 0"),
+        (vec!["--instance", "0000", "--frames", "0"], "at least one frame"),
+        (vec!["--instance", "0000", "--tdass"], "--sd"),
+    ];
+    for (args, want) in cases {
+        let o = animate_cli(&out, &args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{args:?} succeeded");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert!(!out.exists(), "{args:?} wrote {}", out.display());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
