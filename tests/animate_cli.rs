@@ -60,7 +60,8 @@ fn iou(a: &[f32], b: &[f32]) -> f64 {
 
 #[test]
 fn reference_sequence_writes_frames_gif_and_an_animated_textured_glb() {
-    let out = common::scratch("anim", "reference").join("out");
+    let dir = common::scratch("anim", "reference");
+    let out = dir.join("out");
     let o = animate_cli(&out, &["--instance", "0000", "--frames", "6", "--size", "64"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // 6 poses played ping-pong: 10 frames.
@@ -94,6 +95,7 @@ fn reference_sequence_writes_frames_gif_and_an_animated_textured_glb() {
     let lib = animate(run_folder(), "0000", &AnimateOptions { frames: 6, size: 64, ..Default::default() }).unwrap();
     assert_eq!(lib.frames.len(), 10);
     check_replay(&glb, "0000", &lib);
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Frame k replayed from the GLB's channels (re-imported with the gltf crate, skinned) has
