@@ -9,6 +9,7 @@ use crate::error::{CoreError, Result};
 const ARRAY_BUFFER: u32 = 34962;
 const ELEMENT_ARRAY_BUFFER: u32 = 34963;
 const FLOAT: u32 = 5126;
+const UNSIGNED_BYTE: u32 = 5121;
 const UNSIGNED_SHORT: u32 = 5123;
 const UNSIGNED_INT: u32 = 5125;
 const LINEAR: u32 = 9729;
@@ -53,7 +54,8 @@ fn f32_bytes(v: impl IntoIterator<Item = f32>) -> Vec<u8> {
 }
 
 /// A binary glTF (GLB) of a rigged mesh: positions, normals, `COLOR_0`, one skin whose
-/// joints are the rig nodes (each vertex weighted 1.0 to its part's joint), inverse bind
+/// joints are the rig nodes (each vertex weighted 1.0 to its part's joint; `JOINTS_0` as
+/// bytes up to 256 joints, `WEIGHTS_0` as normalised bytes), inverse bind
 /// matrices that reproduce the exported pose, and the joint hierarchy with local TRS.
 ///
 /// # Errors
@@ -157,16 +159,19 @@ fn build(mesh: &ExportMesh, atlas: Option<&FaceAtlas>, generator: &str) -> Resul
             json!({"componentType": FLOAT, "count": n, "type": "VEC2"}),
         ));
     }
-    let joints: Vec<u8> = s.joints.iter().flat_map(|&j| [j, 0, 0, 0]).flat_map(u16::to_le_bytes).collect();
-    attributes["JOINTS_0"] = json!(b.push(
-        &joints,
-        Some(ARRAY_BUFFER),
-        json!({"componentType": UNSIGNED_SHORT, "count": n, "type": "VEC4"})
-    ));
+    // One influence per vertex: joints as bytes when they fit, the weight (1, 0, 0, 0) as
+    // normalised bytes (exactly 1.0), 8 bytes a vertex instead of 24.
+    let (joints, joint_type) = match u8::try_from(mesh.nodes.len().saturating_sub(1)) {
+        Ok(_) => (s.joints.iter().flat_map(|&j| [j as u8, 0, 0, 0]).collect::<Vec<u8>>(), UNSIGNED_BYTE),
+        Err(_) => (s.joints.iter().flat_map(|&j| [j, 0, 0, 0]).flat_map(u16::to_le_bytes).collect(), UNSIGNED_SHORT),
+    };
+    attributes["JOINTS_0"] =
+        json!(b.push(&joints, Some(ARRAY_BUFFER), json!({"componentType": joint_type, "count": n, "type": "VEC4"})));
+    let weights: Vec<u8> = (0..n).flat_map(|_| [255u8, 0, 0, 0]).collect();
     attributes["WEIGHTS_0"] = json!(b.push(
-        &f32_bytes((0..n).flat_map(|_| [1.0, 0.0, 0.0, 0.0])),
+        &weights,
         Some(ARRAY_BUFFER),
-        json!({"componentType": FLOAT, "count": n, "type": "VEC4"}),
+        json!({"componentType": UNSIGNED_BYTE, "normalized": true, "count": n, "type": "VEC4"}),
     ));
     let mut primitive = json!({"attributes": attributes, "material": 0, "mode": 4});
     if let Some(idx) = &s.indices {
