@@ -4,6 +4,7 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 mod common;
 
@@ -37,6 +38,16 @@ fn run_folder() -> &'static Path {
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         dir.join("run")
     })
+}
+
+/// Called at the end of each of the file's three tests: the last one removes the shared run.
+fn finished() {
+    static DONE: AtomicUsize = AtomicUsize::new(0);
+    if DONE.fetch_add(1, Ordering::SeqCst) + 1 == 3
+        && let Some(dir) = run_folder().parent()
+    {
+        let _ = std::fs::remove_dir_all(dir);
+    }
 }
 
 fn animate_cli(out: &Path, extra: &[&str]) -> std::process::Output {
@@ -96,6 +107,7 @@ fn reference_sequence_writes_frames_gif_and_an_animated_textured_glb() {
     assert_eq!(lib.frames.len(), 10);
     check_replay(&glb, "0000", &lib);
     let _ = std::fs::remove_dir_all(&dir);
+    finished();
 }
 
 /// Frame k replayed from the GLB's channels (re-imported with the gltf crate, skinned) has
@@ -161,6 +173,7 @@ fn interpolation_keyframes_and_the_tdass_flag() {
     check_replay(&dir.join("keys/0001_animated.glb"), "0001", &lib);
     validate(&[dir.join("to/0000_animated.glb"), dir.join("keys/0001_animated.glb")]);
     let _ = std::fs::remove_dir_all(&dir);
+    finished();
 }
 
 #[test]
@@ -194,4 +207,5 @@ fn bad_input_gets_typed_errors_and_writes_nothing() {
         assert!(!out.exists(), "{args:?} wrote {}", out.display());
     }
     let _ = std::fs::remove_dir_all(&dir);
+    finished();
 }
