@@ -67,6 +67,14 @@ pub enum Error {
         /// The `instances/` folder.
         path: PathBuf,
     },
+    /// Transfer between runs whose skeletons differ.
+    #[error("{a} and {b} have different skeletons (skeleton.json): transfer needs the same skeleton")]
+    SkeletonMismatch {
+        /// One run folder.
+        a: PathBuf,
+        /// The other.
+        b: PathBuf,
+    },
     /// A run folder has no instance of that name.
     #[error("{run}: no instance {name:?} (instances/{name}.json); the run has: {}", available.join(", "))]
     UnknownInstance {

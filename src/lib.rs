@@ -45,6 +45,7 @@ mod error;
 mod optimizer;
 mod prior;
 pub mod run_folder;
+pub mod transfer;
 
 pub use artic3d_core as core;
 pub use artic3d_core::{ReconstructConfig, Reconstruction};
@@ -54,6 +55,7 @@ pub use artic3d_skeleton as skeleton;
 pub use error::{Error, Result};
 pub use optimizer::{Optimizer, OptimizerBuilder, ProgressFn};
 pub use prior::{PriorChoice, enhance_with_stable_diffusion};
+pub use transfer::{InstanceRef, TransferWhat};
 
 /// Dependencies whose types appear in this crate's API, so embedders use matching versions.
 pub mod external {

@@ -9,6 +9,7 @@ mod render;
 mod skeleton;
 mod standin;
 mod synth;
+mod transfer;
 
 use clap::{Parser, Subcommand};
 
@@ -36,6 +37,9 @@ enum Command {
     /// Animate an instance of a run folder: PNG frames, an animated GIF and a GLB with
     /// rotation channels (the reference's sequence, --to another instance, or --keys).
     Animate(animate::AnimateArgs),
+    /// Transfer an instance's texture or pose onto another instance's shape (same run, or
+    /// runs with the same skeleton).
+    Transfer(transfer::TransferArgs),
     /// Discover a skeleton from a collection's masks (skeleton.json + an overlay PNG).
     Skeleton(skeleton::SkeletonArgs),
     /// Evaluate a run folder: keypoint-transfer PCK, mask IoU, CLIP similarity (eval.json).
@@ -55,6 +59,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Skeleton(a) => skeleton::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Animate(a) => animate::run(a),
+        Command::Transfer(a) => transfer::run(a),
         Command::Features(a) => features::run(a),
         Command::StandinFeatures(a) => standin::run(a),
     }

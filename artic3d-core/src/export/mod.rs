@@ -9,6 +9,7 @@ mod atlas;
 mod glb;
 mod obj;
 mod record;
+mod retexture;
 mod rig;
 mod run;
 
@@ -18,6 +19,7 @@ pub(crate) use glb::assemble_glb;
 pub use glb::{glb_bytes, textured_glb_bytes};
 pub use obj::{ObjFiles, obj_files};
 pub use record::InstanceRecord;
+pub use retexture::retexture_glb;
 pub use rig::{ExportMesh, PART_COLORS, RigNode, instance_camera, instance_mesh, rest_mesh};
 pub use run::{
     InstanceArtefacts, NOVEL_VIEW_AZIMUTHS, NOVEL_VIEW_ELEVATION_DEG, NOVEL_VIEW_SIZE, RUN_FORMAT_VERSION,
