@@ -350,18 +350,19 @@ impl OptimizerBuilder {
             &device,
             &mut notes,
         )?;
+        let mut dino_extractor: Option<DinoExtractor> = None;
         let inputs = match (&self.features, &self.dino) {
             (Some(dir), _) => {
                 let maps = artic3d_core::read_feature_dir(dir, &inputs.names())?;
                 inputs.with_features(maps)?
             }
             (None, Some((path, variant))) => {
-                let dino = DinoExtractor::load(path, &device)?;
+                let dino = dino_extractor.insert(DinoExtractor::load(path, &device)?);
                 let got = dino.model().config().variant;
                 if variant.is_some_and(|v| v != got) {
                     return Err(Error::DinoVariant { path: path.clone(), expected: variant.unwrap_or(got), got });
                 }
-                let maps = artic3d_core::extract_features(&inputs, &dino, ExtractMode::Standard, &|_, _| {})?;
+                let maps = artic3d_core::extract_features(&inputs, dino, ExtractMode::Standard, &|_, _| {})?;
                 inputs.with_features(maps)?
             }
             (None, None) => inputs,
@@ -380,10 +381,10 @@ impl OptimizerBuilder {
         let inputs = match prior.as_mut() {
             Some(p) if self.enhance.unwrap_or(true) => {
                 let enhanced = p.enhance(&inputs, &config.enhance, self.seed, &device)?;
-                let enhanced = match (&self.dino, inputs.features()) {
-                    (Some((path, _)), _) => {
-                        let dino = DinoExtractor::load(path, &device)?;
-                        let maps = artic3d_core::extract_features(&enhanced, &dino, ExtractMode::Standard, &|_, _| {})?;
+                let enhanced = match (&dino_extractor, inputs.features()) {
+                    (Some(dino), _) => {
+                        // The extractor loaded for the photos describes the enhanced ones too.
+                        let maps = artic3d_core::extract_features(&enhanced, dino, ExtractMode::Standard, &|_, _| {})?;
                         let e = enhanced.with_features(maps)?;
                         if user_masks {
                             e

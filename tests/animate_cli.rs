@@ -20,21 +20,8 @@ fn run_folder() -> &'static Path {
         let dir = common::scratch("anim", "run");
         common::demo_images(&dir, &[0, 1]);
         let cfg = tiny_config(&dir);
-        let out = bin()
-            .arg("reconstruct")
-            .arg("--images")
-            .arg(dir.join("images"))
-            .arg("--masks")
-            .arg(dir.join("masks"))
-            .arg("--skeleton")
-            .arg(root().join("examples/data/fox/skeleton.json"))
-            .arg("--config")
-            .arg(&cfg)
-            .arg("--out")
-            .arg(dir.join("run"))
-            .arg("--quiet")
-            .output()
-            .unwrap();
+        let skeleton = root().join("examples/data/fox/skeleton.json");
+        let out = common::reconstruct_into_run(&dir, &skeleton, &cfg, &[]);
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         dir.join("run")
     })
@@ -52,15 +39,6 @@ fn finished() {
 
 fn animate_cli(out: &Path, extra: &[&str]) -> std::process::Output {
     bin().arg("animate").arg("--run").arg(run_folder()).arg("--out").arg(out).args(extra).output().unwrap()
-}
-
-fn validate(glbs: &[PathBuf]) {
-    if let Some(validator) = std::env::var_os("ARTIC3D_GLTF_VALIDATOR") {
-        let out = std::process::Command::new("node").arg(validator).args(glbs).output().unwrap();
-        assert!(out.status.success(), "glTF-Validator: {}", String::from_utf8_lossy(&out.stdout));
-    } else {
-        eprintln!("SKIPPED the Khronos glTF-Validator check: set ARTIC3D_GLTF_VALIDATOR (.ci/run does)");
-    }
 }
 
 fn iou(a: &[f32], b: &[f32]) -> f64 {
@@ -101,7 +79,7 @@ fn reference_sequence_writes_frames_gif_and_an_animated_textured_glb() {
     assert!(prim.get(&gltf::Semantic::TexCoords(0)).is_some());
     assert!(prim.material().pbr_metallic_roughness().base_color_texture().is_some());
     assert_eq!(idoc.skins().next().unwrap().joints().count(), sk.num_joints());
-    validate(&[inst, glb.clone()]);
+    common::validate_glbs(&[inst, glb.clone()]);
     // Every frame replayed from the glTF channels has the library's vertices and silhouette.
     let lib = animate(run_folder(), "0000", &AnimateOptions { frames: 6, size: 64, ..Default::default() }).unwrap();
     assert_eq!(lib.frames.len(), 10);
@@ -171,7 +149,7 @@ fn interpolation_keyframes_and_the_tdass_flag() {
     assert!((lib.times[4] - 1.2).abs() < 1e-9);
     assert_ne!(lib.frames[0], lib.frames[1]);
     check_replay(&dir.join("keys/0001_animated.glb"), "0001", &lib);
-    validate(&[dir.join("to/0000_animated.glb"), dir.join("keys/0001_animated.glb")]);
+    common::validate_glbs(&[dir.join("to/0000_animated.glb"), dir.join("keys/0001_animated.glb")]);
     let _ = std::fs::remove_dir_all(&dir);
     finished();
 }

@@ -22,22 +22,7 @@ fn tiny_prior_config(dir: &Path) -> PathBuf {
 
 fn reconstruct(dir: &Path, extra: &[&str]) -> std::process::Output {
     let cfg = tiny_prior_config(dir);
-    bin()
-        .arg("reconstruct")
-        .arg("--images")
-        .arg(dir.join("images"))
-        .arg("--masks")
-        .arg(dir.join("masks"))
-        .arg("--skeleton")
-        .arg(root().join("examples/data/fox/skeleton.json"))
-        .arg("--config")
-        .arg(cfg)
-        .arg("--out")
-        .arg(dir.join("run"))
-        .arg("--quiet")
-        .args(extra)
-        .output()
-        .unwrap()
+    common::reconstruct_into_run(dir, &root().join("examples/data/fox/skeleton.json"), &cfg, extra)
 }
 
 fn report(dir: &Path) -> serde_json::Value {

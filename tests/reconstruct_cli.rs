@@ -81,12 +81,7 @@ fn writes_a_complete_run_folder() {
     // The resolved configuration round-trips: the run can be repeated from its run.toml.
     let cfg2 = artic3d::run_folder::read_run_file(&run.join("run.toml")).unwrap().config;
     assert_eq!(cfg2.size, 64);
-    if let Some(validator) = std::env::var_os("ARTIC3D_GLTF_VALIDATOR") {
-        let out = std::process::Command::new("node").arg(validator).args(&glbs).output().unwrap();
-        assert!(out.status.success(), "glTF-Validator: {}", String::from_utf8_lossy(&out.stdout));
-    } else {
-        eprintln!("SKIPPED the Khronos glTF-Validator check: set ARTIC3D_GLTF_VALIDATOR (.ci/run does)");
-    }
+    common::validate_glbs(&glbs);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

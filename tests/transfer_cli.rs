@@ -12,36 +12,13 @@ use common::{bin, root, tiny_config};
 fn make_run(dir: &Path, images: &[usize], skeleton: &Path) -> PathBuf {
     common::demo_images(dir, images);
     let cfg = tiny_config(dir);
-    let out = bin()
-        .arg("reconstruct")
-        .arg("--images")
-        .arg(dir.join("images"))
-        .arg("--masks")
-        .arg(dir.join("masks"))
-        .arg("--skeleton")
-        .arg(skeleton)
-        .arg("--config")
-        .arg(&cfg)
-        .arg("--out")
-        .arg(dir.join("run"))
-        .arg("--quiet")
-        .output()
-        .unwrap();
+    let out = common::reconstruct_into_run(dir, skeleton, &cfg, &[]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     dir.join("run")
 }
 
 fn transfer(from: &str, to: &str, what: &str, out: &Path) -> std::process::Output {
     bin().args(["transfer", "--from", from, "--to", to, "--what", what]).arg("--out").arg(out).output().unwrap()
-}
-
-fn validate(glbs: &[PathBuf]) {
-    if let Some(validator) = std::env::var_os("ARTIC3D_GLTF_VALIDATOR") {
-        let out = std::process::Command::new("node").arg(validator).args(glbs).output().unwrap();
-        assert!(out.status.success(), "glTF-Validator: {}", String::from_utf8_lossy(&out.stdout));
-    } else {
-        eprintln!("SKIPPED the Khronos glTF-Validator check: set ARTIC3D_GLTF_VALIDATOR (.ci/run does)");
-    }
 }
 
 /// The first image's PNG bytes and every mesh's positions of a GLB.
@@ -80,7 +57,7 @@ fn texture_and_pose_transfer() {
     let anim = doc.animations().next().expect("an animation to the target's pose");
     let ch = anim.channels().next().unwrap();
     assert_eq!(ch.sampler().input().count(), 2);
-    validate(&[swapped, posed]);
+    common::validate_glbs(&[swapped, posed]);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

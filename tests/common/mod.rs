@@ -90,3 +90,38 @@ pub fn tiny_stable_diffusion(dir: &Path) -> PathBuf {
     candle_core::safetensors::save(&w, te.join("model.safetensors")).unwrap();
     sd
 }
+
+/// Runs the Khronos glTF-Validator on `glbs` when `ARTIC3D_GLTF_VALIDATOR` names its
+/// `validate.js` wrapper (`.ci/run` sets it), asserting zero errors and warnings; says so
+/// on stderr when it is skipped.
+#[allow(dead_code)]
+pub fn validate_glbs(glbs: &[PathBuf]) {
+    if let Some(validator) = std::env::var_os("ARTIC3D_GLTF_VALIDATOR") {
+        let out = Command::new("node").arg(validator).args(glbs).output().unwrap();
+        assert!(out.status.success(), "glTF-Validator: {}", String::from_utf8_lossy(&out.stdout));
+    } else {
+        eprintln!("SKIPPED the Khronos glTF-Validator check: set ARTIC3D_GLTF_VALIDATOR (.ci/run does)");
+    }
+}
+
+/// `artic3d reconstruct --quiet` of `dir/images` + `dir/masks` with `skeleton` and the
+/// configuration file `config` into `dir/run`, plus `extra` arguments.
+#[allow(dead_code)]
+pub fn reconstruct_into_run(dir: &Path, skeleton: &Path, config: &Path, extra: &[&str]) -> std::process::Output {
+    bin()
+        .arg("reconstruct")
+        .arg("--images")
+        .arg(dir.join("images"))
+        .arg("--masks")
+        .arg(dir.join("masks"))
+        .arg("--skeleton")
+        .arg(skeleton)
+        .arg("--config")
+        .arg(config)
+        .arg("--out")
+        .arg(dir.join("run"))
+        .arg("--quiet")
+        .args(extra)
+        .output()
+        .unwrap()
+}
