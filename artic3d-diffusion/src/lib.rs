@@ -93,6 +93,11 @@ pub use prior::schedule::NoiseSchedule;
 pub use prior::score::{ConditionalDenoiser, Guided, LatentCodec, ScoreModel};
 pub use prior::sds::{sds_latent_gradient, sds_loss};
 pub use prior::standin::PointMassDenoiser;
+pub use prior::tdass::{
+    TdassConfig, TdassFrames, TdassIteration, TdassReport, TemporalFlows, TemporalTerm, tdass_frames, tdass_latents,
+    temporal_loss,
+};
+pub use prior::warp::{LatentFlow, warp_latents};
 pub use sd::files::{StableDiffusionFiles, WeightsKind, find_weights};
 pub use sd::pipeline::{SdLoadOptions, StableDiffusion};
 pub use sd::text::{SdTextEncoder, SdTextOutput, TextActivation, sd_text_config};

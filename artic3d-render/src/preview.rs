@@ -80,6 +80,31 @@ pub fn shade_vertex_colors(
     });
 }
 
+/// The weights of a triangle's corners `tri` (world space) at the surface point a pixel
+/// shows, from the screen-space barycentrics `bary` of a [`HardFrame`]: the same under an
+/// orthographic camera, perspective-corrected (`bᵢ/zᵢ`, renormalised) under a perspective
+/// one. They sum to one; `Σ wᵢ·triᵢ` is the surface point. `world_to_camera` is
+/// `cam.world_to_camera()` (passed in so that loops compute it once).
+///
+/// ```
+/// use artic3d_render::Camera;
+/// use artic3d_render::preview::surface_weights;
+/// use glam::Vec3;
+/// let cam = Camera::artic3d_default(64, 64); // orthographic
+/// let tri = [Vec3::ZERO, Vec3::X, Vec3::Y];
+/// let w = surface_weights(&cam, &cam.world_to_camera(), tri, [0.2, 0.3, 0.5]);
+/// assert!((w[0] - 0.2).abs() < 1e-6 && (w[2] - 0.5).abs() < 1e-6);
+/// ```
+pub fn surface_weights(cam: &Camera, world_to_camera: &glam::DMat4, tri: [Vec3; 3], bary: [f32; 3]) -> [f32; 3] {
+    let z = match cam.model {
+        Projection::Perspective => tri.map(|v| world_to_camera.transform_point3(v.as_dvec3()).z.max(1e-9) as f32),
+        Projection::Orthographic => [1.0; 3],
+    };
+    let wts = [bary[0] / z[0], bary[1] / z[1], bary[2] / z[2]];
+    let sum = (wts[0] + wts[1] + wts[2]).max(1e-20);
+    [wts[0] / sum, wts[1] / sum, wts[2] / sum]
+}
+
 /// The shading loop: per covered pixel, `color(face, triangle, weights)` (perspective-correct
 /// barycentric weights that sum to one) times the Lambert factor, clamped to `[0, 1]`.
 fn shade(
@@ -98,14 +123,7 @@ fn shade(
         let [a, b, c] = tri.map(|i| verts[i as usize]);
         let n = (b - a).cross(c - a).normalize_or_zero();
         let lambert = light.map_or(1.0, |l| 0.45 + 0.55 * n.dot(l).abs());
-        let z = match cam.model {
-            Projection::Perspective => tri.map(|i| m.transform_point3(verts[i as usize].as_dvec3()).z.max(1e-9) as f32),
-            Projection::Orthographic => [1.0; 3],
-        };
-        let bs = frame.bary[p];
-        let wts = [bs[0] / z[0], bs[1] / z[1], bs[2] / z[2]];
-        let sum = (wts[0] + wts[1] + wts[2]).max(1e-20);
-        let col = color(f as usize, tri, [wts[0] / sum, wts[1] / sum, wts[2] / sum]);
+        let col = color(f as usize, tri, surface_weights(cam, &m, [a, b, c], frame.bary[p]));
         for ch in 0..3 {
             rgb[p * 3 + ch] = (col[ch] * lambert).clamp(0.0, 1.0);
         }

@@ -85,3 +85,28 @@ pub fn gif_bytes(frames: &[RgbImage], delays: &[f64]) -> Result<Vec<u8>> {
     }
     Ok(out)
 }
+
+/// Images placed left to right, each row of `rows` below the previous one, on white (rows
+/// of different lengths or image sizes are allowed: each cell is as large as the largest
+/// image). An empty grid gives a 1 × 1 white image.
+///
+/// ```
+/// use artic3d_core::animation::grid_image;
+/// let a = image::RgbImage::from_pixel(4, 3, image::Rgb([0, 0, 0]));
+/// let g = grid_image(&[vec![a.clone(), a.clone()], vec![a]]);
+/// assert_eq!(g.dimensions(), (8, 6));
+/// assert_eq!(g.get_pixel(5, 4), &image::Rgb([255, 255, 255]));
+/// ```
+pub fn grid_image(rows: &[Vec<RgbImage>]) -> RgbImage {
+    let all = rows.iter().flatten();
+    let cw = all.clone().map(|i| i.width()).max().unwrap_or(1);
+    let ch = all.map(|i| i.height()).max().unwrap_or(1);
+    let cols = rows.iter().map(Vec::len).max().unwrap_or(1).max(1) as u32;
+    let mut out = RgbImage::from_pixel(cw * cols, ch * (rows.len().max(1) as u32), image::Rgb([255, 255, 255]));
+    for (r, row) in rows.iter().enumerate() {
+        for (c, img) in row.iter().enumerate() {
+            image::imageops::replace(&mut out, img, i64::from(c as u32 * cw), i64::from(r as u32 * ch));
+        }
+    }
+    out
+}

@@ -1,7 +1,7 @@
 //! The diffusion prior as ARTIC3D uses it (method spec §10): the noise schedule, the
 //! score-model interface, and the three ways the method asks a denoiser about an image —
 //! DASS targets (a few accumulated score steps on the image's latent, decoded), the latent
-//! update alone (T-DASS), and SDS through the encoder (the Hi-LASSIE+ baseline).
+//! update with a temporal term over warped neighbours (T-DASS, [`tdass_frames`](crate::tdass_frames)), and SDS through the encoder (the Hi-LASSIE+ baseline).
 //!
 //! Everything here works against two traits, so the machinery runs — and is tested — with
 //! any denoiser and any autoencoder: [`ScoreModel`](crate::ScoreModel) (ε̂ of a noisy latent) and
@@ -29,3 +29,5 @@ pub mod score;
 pub mod sd;
 pub mod sds;
 pub mod standin;
+pub mod tdass;
+pub mod warp;
