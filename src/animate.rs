@@ -7,10 +7,15 @@
 //! OUT/frames/NNNN.png      the frames, in playback order (0000.png first)
 //! OUT/animation.gif        the same frames, looping
 //! OUT/NAME_animated.glb    instances/NAME.glb with the sequence as glTF rotation channels
+//! OUT/strip.png            the distinct frames in a row (the fine-tuned ones below)
+//! OUT/animation.json       frames, times, and what T-DASS did (off / skipped and why / losses)
+//! OUT/tdass/NNNN.png       with T-DASS: the fine-tuned frames
+//! OUT/animation_tdass.gif  with T-DASS: the same, looping
+//! OUT/side_by_side.gif     with T-DASS: rigid | fine-tuned
 //! ```
 //!
 //! Everything is computed before anything is written; each file is written atomically.
-//! T-DASS (spec §12 steps 3–6) is not implemented: the frames are the rigid animation.
+//! T-DASS (spec §12 steps 3–6) is [`crate::tdass::fine_tune`].
 
 use std::path::{Path, PathBuf};
 
@@ -23,6 +28,7 @@ use candle_core::{DType, Device};
 
 use crate::error::{Error, Result, io_err};
 use crate::run_folder::write_atomic;
+use crate::tdass::{TdassOutcome, TdassSummary};
 
 /// What the poses of the animation are.
 #[derive(Clone, Debug, PartialEq)]
@@ -146,23 +152,77 @@ pub fn animate(run: &Path, name: &str, options: &AnimateOptions) -> Result<Anima
     Ok(animate_instance(&model, &record, &asset, &glb, &sequence, options.size, "artic3d")?)
 }
 
+/// What `animation.json` holds.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct AnimationSummary {
+    /// The instance animated.
+    pub instance: String,
+    /// Frames written (playback order).
+    pub frames: usize,
+    /// Their times, seconds (the GLB's key times).
+    pub times: Vec<f64>,
+    /// Side of the frames, pixels.
+    pub size: u32,
+    /// T-DASS: off, skipped (and why) or done (prompt, settings, losses).
+    pub tdass: TdassSummary,
+}
+
 /// Writes an animation of instance `name` into `out`: `frames/NNNN.png`, `animation.gif`,
-/// `NAME_animated.glb`. Returns the files written.
+/// `NAME_animated.glb`, `strip.png` (the distinct frames in a row; the fine-tuned ones
+/// below) and `animation.json` ([`AnimationSummary`]); with a T-DASS result also
+/// `tdass/NNNN.png`, `animation_tdass.gif` and `side_by_side.gif` (rigid | fine-tuned).
+/// `config` is the T-DASS settings recorded with a result. Returns the files written.
 ///
 /// # Errors
 /// I/O and encoding errors.
-pub fn write_animation(out: &Path, name: &str, a: &AnimatedInstance) -> Result<Vec<PathBuf>> {
-    let frames = out.join("frames");
-    std::fs::create_dir_all(&frames).map_err(io_err(&frames))?;
-    let mut written = Vec::new();
-    for (i, img) in a.frames.iter().enumerate() {
-        let path = frames.join(format!("{i:04}.png"));
-        write_atomic(&path, &artic3d_core::export::png_bytes(img, &format!("frame {i}"))?)?;
+pub fn write_animation(
+    out: &Path,
+    name: &str,
+    a: &AnimatedInstance,
+    tdass: Option<&TdassOutcome>,
+    config: &artic3d_diffusion::TdassConfig,
+) -> Result<Vec<PathBuf>> {
+    let tuned = match tdass {
+        Some(TdassOutcome::Tuned(t)) => Some(t.as_ref()),
+        _ => None,
+    };
+    let k = tuned.map_or_else(|| artic3d_core::animation::distinct_prefix(&a.vertices), |t| t.distinct);
+    let mut rows = vec![a.frames[..k.min(a.frames.len())].to_vec()];
+    let mut written = write_frames(&out.join("frames"), &a.frames)?;
+    let mut files = vec![("animation.gif".to_string(), a.gif.clone()), (format!("{name}_animated.glb"), a.glb.clone())];
+    if let Some(t) = tuned {
+        written.extend(write_frames(&out.join("tdass"), &t.frames)?);
+        files.push(("animation_tdass.gif".into(), t.gif.clone()));
+        files.push(("side_by_side.gif".into(), t.side_by_side.clone()));
+        rows.push(t.frames[..k.min(t.frames.len())].to_vec());
+    }
+    let strip = artic3d_core::animation::grid_image(&rows);
+    files.push(("strip.png".into(), artic3d_core::export::png_bytes(&strip, "strip")?));
+    let summary = AnimationSummary {
+        instance: name.into(),
+        frames: a.frames.len(),
+        times: a.times.clone(),
+        size: a.frames.first().map_or(0, |f| f.width()),
+        tdass: TdassSummary::of(tdass, config),
+    };
+    let json = serde_json::to_vec_pretty(&summary)
+        .map_err(|e| Error::RunContents { path: out.join("animation.json"), message: e.to_string() })?;
+    files.push(("animation.json".into(), json));
+    for (file, bytes) in files {
+        let path = out.join(file);
+        write_atomic(&path, &bytes)?;
         written.push(path);
     }
-    for (file, bytes) in [("animation.gif".to_string(), &a.gif), (format!("{name}_animated.glb"), &a.glb)] {
-        let path = out.join(file);
-        write_atomic(&path, bytes)?;
+    Ok(written)
+}
+
+/// Writes `frames` as `dir/NNNN.png`.
+fn write_frames(dir: &Path, frames: &[image::RgbImage]) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    let mut written = Vec::new();
+    for (i, img) in frames.iter().enumerate() {
+        let path = dir.join(format!("{i:04}.png"));
+        write_atomic(&path, &artic3d_core::export::png_bytes(img, &format!("frame {i}"))?)?;
         written.push(path);
     }
     Ok(written)

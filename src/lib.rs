@@ -19,7 +19,7 @@
 //! instances back for [`run_folder::evaluate_run`]) and its [`Error`] type. Exports,
 //! overlays, novel views, evaluation (PCK, IoU, CLIP) and the discovery glue are in
 //! [`core`] ([`core::export`], [`core::eval`], [`core::discovery`], [`core::animation`]);
-//! [`animate`] animates a run folder's instance. The `artic3d` binary (feature `cli`, on by
+//! [`animate`] animates a run folder's instance and [`tdass`] fine-tunes its frames. The `artic3d` binary (feature `cli`, on by
 //! default) offers `artic3d reconstruct`, `eval`, `animate`, `skeleton`, `synth` and
 //! `render`; see the README.
 //!
@@ -45,6 +45,7 @@ mod error;
 mod optimizer;
 mod prior;
 pub mod run_folder;
+pub mod tdass;
 pub mod transfer;
 
 pub use artic3d_core as core;

@@ -1,5 +1,6 @@
 //! `artic3d animate` on a tiny run folder: the reference sequence, interpolation to another
-//! instance, a keyframe file, the T-DASS flag, glTF channels that replay the library's
+//! instance, a keyframe file, T-DASS skipped without weights and run on a tiny Stable
+//! Diffusion, glTF channels that replay the library's
 //! frames, and bad input that writes nothing.
 
 use std::path::{Path, PathBuf};
@@ -27,10 +28,10 @@ fn run_folder() -> &'static Path {
     })
 }
 
-/// Called at the end of each of the file's three tests: the last one removes the shared run.
+/// Called at the end of each of the file's four tests: the last one removes the shared run.
 fn finished() {
     static DONE: AtomicUsize = AtomicUsize::new(0);
-    if DONE.fetch_add(1, Ordering::SeqCst) + 1 == 3
+    if DONE.fetch_add(1, Ordering::SeqCst) + 1 == 4
         && let Some(dir) = run_folder().parent()
     {
         let _ = std::fs::remove_dir_all(dir);
@@ -138,7 +139,12 @@ fn interpolation_keyframes_and_the_tdass_flag() {
         ],
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("T-DASS (--tdass) is not implemented yet"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("T-DASS skipped: no Stable Diffusion weights") && err.contains("nowhere"), "{err}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("keys/animation.json")).unwrap()).unwrap();
+    assert_eq!(summary["tdass"]["status"], "skipped");
+    assert!(!dir.join("keys/tdass").exists() && !dir.join("keys/animation_tdass.gif").exists());
     assert!(dir.join("keys/frames/0004.png").is_file() && !dir.join("keys/frames/0005.png").exists());
     assert!(dir.join("keys/0001_animated.glb").is_file() && dir.join("keys/animation.gif").is_file());
     // A 40° swing of one bone: the frames differ, and the GLB replays them.
@@ -167,6 +173,7 @@ fn bad_input_gets_typed_errors_and_writes_nothing() {
     let unsorted = write("unsorted.json", r#"{"keys": [{"time": 1}, {"time": 0.5}]}"#);
     let nan = write("nan.json", r#"{"keys": [{"time": NaN}]}"#);
     let negative = write("negative.json", r#"{"keys": [{"time": -1}]}"#);
+    let sd = common::tiny_stable_diffusion(&dir);
     let cases: Vec<(Vec<&str>, &str)> = vec![
         (vec!["--instance", "9999"], "no instance \"9999\""),
         (vec!["--instance", "0000", "--to", "nope"], "no instance \"nope\""),
@@ -175,7 +182,13 @@ fn bad_input_gets_typed_errors_and_writes_nothing() {
         (vec!["--instance", "0000", "--keys", &nan], "nan.json"),
         (vec!["--instance", "0000", "--keys", &negative], "not a finite number ≥ 0"),
         (vec!["--instance", "0000", "--frames", "0"], "at least one frame"),
-        (vec!["--instance", "0000", "--tdass"], "--sd"),
+        (vec!["--instance", "0000", "--sd", "x"], "--tdass"),
+        // Weights but no class (the run had no prior): nothing is computed or written.
+        (vec!["--instance", "0000", "--tdass", "--sd", sd.to_str().unwrap()], "class name"),
+        (
+            vec!["--instance", "0000", "--tdass", "--sd", sd.to_str().unwrap(), "--class", "fox", "--size", "36"],
+            "multiple of 8",
+        ),
     ];
     for (args, want) in cases {
         let o = animate_cli(&out, &args);
@@ -184,6 +197,61 @@ fn bad_input_gets_typed_errors_and_writes_nothing() {
         assert!(err.contains(want), "{args:?}: {err}");
         assert!(!out.exists(), "{args:?} wrote {}", out.display());
     }
+    let _ = std::fs::remove_dir_all(&dir);
+    finished();
+}
+
+#[test]
+fn tdass_on_a_tiny_stable_diffusion_writes_the_fine_tuned_frames() {
+    let dir = common::scratch("anim", "tdass");
+    let sd = common::tiny_stable_diffusion(&dir);
+    let out = dir.join("out");
+    let o = animate_cli(
+        &out,
+        &[
+            "--instance",
+            "0000",
+            "--frames",
+            "4",
+            "--size",
+            "32",
+            "--tdass",
+            "--sd",
+            sd.to_str().unwrap(),
+            "--class",
+            "fox",
+            "--tdass-iterations",
+            "3",
+        ],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("T-DASS 3/3") && err.contains("temporal loss"), "{err}");
+    // 4 poses played ping-pong: 6 frames, rigid and fine-tuned.
+    for i in 0..6 {
+        assert!(out.join(format!("frames/{i:04}.png")).is_file() && out.join(format!("tdass/{i:04}.png")).is_file());
+    }
+    let gif_frames = |name: &str| {
+        let f = std::fs::File::open(out.join(name)).unwrap();
+        let decoder = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(f)).unwrap();
+        image::AnimationDecoder::into_frames(decoder).collect_frames().unwrap()
+    };
+    assert_eq!(gif_frames("animation_tdass.gif").len(), 6);
+    let pairs = gif_frames("side_by_side.gif");
+    assert_eq!((pairs.len(), pairs[0].buffer().dimensions()), (6, (64, 32)));
+    assert_eq!(image::open(out.join("strip.png")).unwrap().into_rgb8().dimensions(), (4 * 32, 2 * 32));
+    // The ping-pong's way back shows the same fine-tuned frames as the way out.
+    let png = |i: usize| image::open(out.join(format!("tdass/{i:04}.png"))).unwrap().into_rgb8();
+    assert_eq!(png(1), png(5));
+    assert_eq!(png(2), png(4));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("animation.json")).unwrap()).unwrap();
+    let t = &summary["tdass"];
+    assert_eq!(t["status"], "done");
+    assert_eq!(t["prompt"], "A photo of fox in white background");
+    assert_eq!((t["distinct"].as_u64(), t["report"]["iterations"].as_array().unwrap().len()), (Some(4), 3));
+    assert!(t["report"]["temporal_before"].as_f64().unwrap() > 0.0);
+    assert_eq!(t["config"]["temporal_iterations"], 3);
     let _ = std::fs::remove_dir_all(&dir);
     finished();
 }

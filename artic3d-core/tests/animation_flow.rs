@@ -132,3 +132,91 @@ fn ping_pong_playback_is_tuned_once_per_pose() {
     once[6] = pose(9.0);
     assert_eq!(distinct_prefix(&once), 8);
 }
+
+/// A deterministic codec whose answer is known: 8 × 8 average pooling (3 latent channels),
+/// decoded by nearest upsampling.
+struct PoolCodec;
+
+impl artic3d_diffusion::LatentCodec for PoolCodec {
+    fn encode(
+        &self,
+        x: &candle_core::Tensor,
+        _: &mut artic3d_diffusion::NoiseSource,
+    ) -> artic3d_diffusion::Result<candle_core::Tensor> {
+        let (b, c, h, w) = x.dims4()?;
+        Ok(x.reshape((b, c, h / 8, 8, w / 8, 8))?.mean(5)?.mean(3)?)
+    }
+    fn decode(&self, z: &candle_core::Tensor) -> artic3d_diffusion::Result<candle_core::Tensor> {
+        let (_, _, h, w) = z.dims4()?;
+        Ok(z.upsample_nearest2d(h * 8, w * 8)?)
+    }
+    fn downscale(&self) -> usize {
+        8
+    }
+}
+
+#[test]
+fn tdass_on_rendered_frames_removes_a_flicker() {
+    use artic3d_diffusion::{Dass, LatentCodec, NoiseSchedule, NoiseSource, PointMassDenoiser, TdassConfig};
+    let size = 64;
+    let cam = Camera::look_at_orthographic(DVec3::new(0.0, 0.2, 5.0), DVec3::ZERO, DVec3::Y, 1.0, size, size);
+    let (a, faces) = mesh();
+    let k = 6;
+    // The mesh turning 4° a frame, shaded by its height (a texture that moves with it).
+    let poses: Vec<Vec<Vec3>> = (0..k)
+        .map(|v| {
+            let m = DMat4::from_rotation_y((4.0 * v as f64).to_radians());
+            a.iter().map(|p| m.transform_point3(p.as_dvec3()).as_vec3()).collect()
+        })
+        .collect();
+    let shade = |v: usize, flicker: f32| {
+        let f = render_hard(&poses[v], &Faces::new(faces.clone(), a.len()).unwrap(), &cam, size, size).unwrap();
+        let heights: Vec<f32> = a.iter().map(|p| 0.5 + 0.8 * p.y).collect();
+        let h = f.interpolate(&faces, &heights, &[1.0]).unwrap();
+        image::RgbImage::from_fn(size as u32, size as u32, |x, y| {
+            let i = y as usize * size + x as usize;
+            let g = if f.face_ids[i].is_some() { (h[i] + flicker).clamp(0.0, 1.0) } else { 1.0 };
+            image::Rgb([(g * 255.0) as u8, (g * 200.0) as u8, (g * 120.0) as u8])
+        })
+    };
+    let clean: Vec<image::RgbImage> = (0..k).map(|v| shade(v, 0.0)).collect();
+    let flickering: Vec<image::RgbImage> = (0..k).map(|v| shade(v, if v % 2 == 0 { 0.15 } else { -0.15 })).collect();
+    let to_tensor = |frames: &[image::RgbImage]| {
+        let data: Vec<f32> = frames
+            .iter()
+            .flat_map(|f| (0..3).flat_map(move |c| f.pixels().map(move |p| f32::from(p[c]) / 255.0)))
+            .collect();
+        candle_core::Tensor::from_vec(data, (k, 3, size, size), &candle_core::Device::Cpu).unwrap()
+    };
+    let schedule = NoiseSchedule::stable_diffusion();
+    let codec = PoolCodec;
+    let clean_latents = codec.encode(&to_tensor(&clean), &mut NoiseSource::new(0)).unwrap();
+    let denoiser = PointMassDenoiser::new(clean_latents, schedule.clone());
+    let dass = Dass { codec: &codec, score: &denoiser, schedule: &schedule };
+    let cfg = TdassConfig { batch: k, ..TdassConfig::default() };
+    let device = candle_core::Device::Cpu;
+    let tuned = artic3d_core::animation::fine_tune_frames(
+        &faces,
+        &poses,
+        &flickering,
+        &cam,
+        &dass,
+        &cfg,
+        3,
+        &device,
+        |_, _| {},
+    )
+    .unwrap();
+    let r = &tuned.report;
+    eprintln!("rendered frames: temporal loss {:.5} → {:.5}", r.temporal_before, r.temporal_after);
+    assert!(r.temporal_after < 0.5 * r.temporal_before, "temporal loss {} → {}", r.temporal_before, r.temporal_after);
+    // The fine-tuned frames are nearer the clean ones than the flickering input (the
+    // decoder is blocky, so compare block means: the codec's own view).
+    let dist = |frames: &[image::RgbImage]| {
+        let z = codec.encode(&to_tensor(frames), &mut NoiseSource::new(0)).unwrap();
+        let c = codec.encode(&to_tensor(&clean), &mut NoiseSource::new(0)).unwrap();
+        (z - c).unwrap().sqr().unwrap().mean_all().unwrap().to_scalar::<f32>().unwrap()
+    };
+    let (before, after) = (dist(&flickering), dist(&tuned.frames));
+    assert!(after < 0.5 * before, "distance to the clean frames {before} → {after}");
+}

@@ -181,6 +181,7 @@ fn tdass_with_the_exact_denoiser_removes_the_flicker() {
     assert!(report.iterations[..46].iter().all(|i| i.temporal > 0.0));
     assert!(report.iterations[46..].iter().all(|i| i.temporal == 0.0));
     let clean_temporal = scalar(&temporal_loss(&clean, &flows).unwrap());
+    eprintln!("flickering latents: temporal loss {:.5} → {:.5}", report.temporal_before, report.temporal_after);
     assert!(
         report.temporal_after < 0.5 * report.temporal_before,
         "temporal loss {} → {} (clean sequence: {clean_temporal})",
@@ -212,6 +213,7 @@ fn the_temporal_term_alone_smooths_a_sequence_the_denoiser_keeps() {
     let without = run(0.0);
     assert!((without.temporal_after - without.temporal_before).abs() < 1e-2 * without.temporal_before, "{without:?}");
     let with = run(0.05);
+    eprintln!("temporal term alone: {:.5} → {:.5}", with.temporal_before, with.temporal_after);
     assert!(
         with.temporal_after < 0.9 * with.temporal_before,
         "temporal loss {} → {}",
