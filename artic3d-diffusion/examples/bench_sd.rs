@@ -18,8 +18,8 @@ use std::process::Command;
 use std::time::Instant;
 
 use artic3d_diffusion::{
-    Dass, Guided, NoiseSchedule, NoiseSource, ScoreSteps, SdTextEncoder, SdUnet, SdUnetConfig, SdVae, SdVaeConfig,
-    Weights, sd_text_config,
+    Dass, Guided, LatentFlow, NoiseSchedule, NoiseSource, ScoreSteps, SdTextEncoder, SdUnet, SdUnetConfig, SdVae,
+    SdVaeConfig, TemporalFlows, TemporalTerm, Weights, sd_text_config,
 };
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
@@ -31,6 +31,7 @@ const CASES: &[(&str, &str, &str)] = &[
     ("vae_dec64", "vae_decode", "VAE decode 1×4×64×64 → 512×512"),
     ("clip_text", "text_encoder", "text encoder (OpenCLIP-H text tower, 23 layers), 2×77 tokens"),
     ("dass", "enhance", "one DASS enhancement step: encode 512² + 10 × guided UNet batch 2 + decode"),
+    ("tdass_temporal", "temporal", "T-DASS temporal term, 16×4×64×64 latents, both directions, value + gradient"),
 ];
 
 const USAGE: &str = "\
@@ -44,6 +45,7 @@ CASES (default: all; peer names of shared/tools/peers/bench.py, aliases in brack
   vae_dec64   [vae_decode]    VAE decode 1x4x64x64
   clip_text   [text_encoder]  text encoder, 2x77 tokens
   dass        [enhance]       one enhancement step (Dass::enhance): encode + 10 x UNet batch 2 + decode
+  tdass_temporal [temporal]   T-DASS's temporal term on 16x4x64x64 latents: value + gradient
 OPTIONS:
   --runs N      timed runs per case (default 3); the median is reported
   --warmup 0|1  untimed warm-up run (default 1)
@@ -147,6 +149,28 @@ fn job(case: &str) -> AnyResult<Job> {
                 let schedule = NoiseSchedule::stable_diffusion();
                 let dass = Dass { codec: &vae, score: &guided, schedule: &schedule };
                 Ok(dass.enhance(&x, &mask, 0.05, &ScoreSteps::enhancement(), &mut NoiseSource::new(0))?)
+            })
+        }
+        "tdass_temporal" => {
+            // The part of a T-DASS iteration that is not the score model: the warps and the
+            // temporal loss of the reference's 16 frames, and its gradient.
+            let shifted = |dx: f32, dy: f32| {
+                let mut f = LatentFlow::identity(64, 64);
+                for g in &mut f.grid {
+                    g[0] += dx / 32.0;
+                    g[1] += dy / 32.0;
+                }
+                f
+            };
+            let flows = TemporalFlows {
+                forward: (1..16).map(|v| shifted(-0.4 - 0.01 * v as f32, 0.3)).collect(),
+                backward: (1..16).map(|v| shifted(0.4 + 0.01 * v as f32, -0.3)).collect(),
+            };
+            let term = TemporalTerm::new(&flows, DType::F32, &Device::Cpu)?;
+            let z = candle_core::Var::from_tensor(&randn(&[16, 4, 64, 64])?)?;
+            Box::new(move || {
+                let grads = term.loss(z.as_tensor())?.backward()?;
+                Ok(grads.get(z.as_tensor()).ok_or("no gradient")?.clone())
             })
         }
         other => return Err(format!("unknown case {other}").into()),
