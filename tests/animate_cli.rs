@@ -72,6 +72,8 @@ fn reference_sequence_writes_frames_gif_and_an_animated_textured_glb() {
     for ch in anim.channels() {
         assert_eq!(ch.sampler().interpolation(), gltf::animation::Interpolation::Linear);
         assert_eq!(ch.target().property(), gltf::animation::Property::Rotation);
+        // One key per frame: 10 times, 10 quaternions.
+        assert_eq!((ch.sampler().input().count(), ch.sampler().output().count()), (10, 10));
     }
     // The instance GLB is textured (embedded atlas, TEXCOORD_0) and keeps its rig.
     let inst = run_folder().join("instances/0000.glb");
