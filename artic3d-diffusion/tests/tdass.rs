@@ -94,7 +94,7 @@ fn the_temporal_loss_divides_by_every_value_whatever_the_weights() {
     // By hand: forward residual of frame v at cell (c, r, col) is z_v − z_{v−1}(col − 1).
     let v = values(&z);
     let at = |f: usize, ch: usize, r: usize, col: isize| -> f64 {
-        if col < 0 || col >= 5 { 0.0 } else { v[((f * 4 + ch) * 5 + r) * 5 + col as usize] }
+        if !(0..5).contains(&col) { 0.0 } else { v[((f * 4 + ch) * 5 + r) * 5 + col as usize] }
     };
     let mut sum = 0.0;
     for f in 0..3 {

@@ -104,8 +104,9 @@ impl TemporalTerm {
         })
     }
 
-    /// `L_temp` of latents `z` `[K, C, h, w]`: `mean_{v ≥ 1}[(z_v − warp_f(z_{v−1}))²·valid]
-    /// + mean_{v < K−1}[(z_v − warp_b(z_{v+1}))²·valid]`, each mean over `(K − 1)·C·h·w`
+    /// `L_temp` of latents `z` `[K, C, h, w]`: the sum of
+    /// `mean_{v ≥ 1}[(z_v − warp_f(z_{v−1}))²·valid]` and
+    /// `mean_{v < K−1}[(z_v − warp_b(z_{v+1}))²·valid]`, each mean over `(K − 1)·C·h·w`
     /// values whatever the weights (as the reference). Gradients reach both the frame and its
     /// warped neighbour. Zero for a single frame.
     ///
