@@ -150,7 +150,7 @@ impl Optimizer {
                 f(p);
             }
         };
-        let hooks = Hooks { progress: Some(&cb), cancel: self.cancel.as_deref() };
+        let hooks = Hooks { progress: Some(&cb), cancel: self.cancel.as_deref(), ..Hooks::default() };
         let Some(p) = &self.prior else {
             return Ok(artic3d_core::reconstruct(
                 &self.inputs,

@@ -205,6 +205,17 @@ pub enum CoreError {
     /// The run was cancelled through the cancel flag.
     #[error("cancelled")]
     Cancelled,
+    /// A checkpoint written by a run with other inputs, settings or seed.
+    #[error(
+        "the checkpoint was written by a run with other images, masks, features, skeleton, settings, seed or prior \
+         (fingerprint {found}, this run {expected}); start without resuming, or remove it"
+    )]
+    CheckpointMismatch {
+        /// This run's fingerprint.
+        expected: String,
+        /// The checkpoint's.
+        found: String,
+    },
     /// A checkpoint or export file is malformed.
     #[error("{0}")]
     Format(String),

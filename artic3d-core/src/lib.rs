@@ -6,6 +6,7 @@
 #![deny(missing_docs)]
 
 pub mod animation;
+pub mod checkpoint;
 mod config;
 mod data;
 pub mod discovery;

@@ -5,6 +5,7 @@ use candle_core::Device;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use crate::checkpoint::{CHECKPOINT_VERSION, Checkpoint, CheckpointProgress, Fingerprint};
 use crate::config::ReconstructConfig;
 use crate::data::{ImageSet, Observations};
 use crate::error::{CoreError, Result};
@@ -96,6 +97,100 @@ pub fn reconstruct_with_prior(
     let n = inputs.len();
     let obs =
         Observations::with_semantics(inputs, cfg.size, cfg.crop_margin, cfg.feature_grid, &cfg.semantics, device)?;
+    let fingerprint = run_fingerprint(&obs, skeleton, cfg, seed, prior)?;
+    let ids: Vec<usize> = (0..n).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut details = Vec::new();
+    let (mut model, mut progress) = match hooks.resume {
+        Some(ck) => {
+            if ck.progress.fingerprint != fingerprint {
+                return Err(CoreError::CheckpointMismatch {
+                    expected: fingerprint,
+                    found: ck.progress.fingerprint.clone(),
+                });
+            }
+            let p = ck.progress.clone();
+            let mut model = ArticulatedModel::new(skeleton, n, &p.initial_azimuth, cfg.init_scale, seed, device)?;
+            details = ck.restore(&mut model)?;
+            let pos: u128 =
+                p.rng_word_pos.parse().map_err(|_| CoreError::Format("checkpoint: bad rng_word_pos".into()))?;
+            rng.set_word_pos(pos);
+            (model, p)
+        }
+        None => {
+            let (model, stages, azimuth) = initial_model(inputs, skeleton, cfg, seed, device, hooks, &obs, &ids)?;
+            let progress = CheckpointProgress {
+                version: CHECKPOINT_VERSION,
+                fingerprint,
+                searched: !stages.is_empty(),
+                initial_azimuth: azimuth,
+                camera_distance: model.camera_distance,
+                stages,
+                rng_word_pos: "0".into(),
+                ..Default::default()
+            };
+            save(hooks, &model, &details, &progress, &rng)?;
+            (model, progress)
+        }
+    };
+    let subject = Subject::Collection { ids: &ids, images: &ids };
+    let ctx = RunContext { obs: &obs, faces_per_pixel: cfg.faces_per_pixel, reg_level: cfg.reg_level, hooks, prior };
+    let searched = progress.searched;
+    for (si, stage) in cfg.joint_stages.iter().enumerate().skip(progress.joint_stages_done) {
+        // The search has run the global stage on the chosen hypotheses already (without
+        // the semantic terms, so with features it runs again).
+        if !(si == 0 && searched && obs.grid.dim == 0 && stage.iters <= cfg.azimuth_search.iters) {
+            progress.stages.push(run_stage(&mut model, stage, &subject, &ctx, &mut rng)?);
+        }
+        progress.joint_stages_done = si + 1;
+        save(hooks, &model, &details, &progress, &rng)?;
+    }
+    if !cfg.instance_stages.is_empty() {
+        for id in progress.instances_done..n {
+            let before = prior.map(|p| p.usage()).unwrap_or_default();
+            let (d, r) = refine_instance(&mut model, id, &cfg.instance_stages, &ctx, &mut rng)?;
+            details.push(d);
+            progress.stages.extend(r);
+            if let Some(p) = prior {
+                let after = p.usage();
+                progress.prior_usage.push(crate::prior::context::InstancePrior {
+                    image: obs.names[id].clone(),
+                    calls: after.calls - before.calls,
+                    seconds: after.seconds - before.seconds,
+                    peak_rss_bytes: crate::prior::context::peak_rss_bytes(),
+                });
+            }
+            progress.instances_done = id + 1;
+            save(hooks, &model, &details, &progress, &rng)?;
+        }
+    }
+    let CheckpointProgress { stages, initial_azimuth: azimuth, prior_usage, .. } = progress;
+    Ok(Reconstruction {
+        model,
+        obs,
+        stages,
+        initial_azimuth: azimuth,
+        details,
+        prior: prior.map(|p| p.mode),
+        prior_usage,
+    })
+}
+
+/// The model before the joint stages: initial azimuths (given, searched or 0), the search's
+/// winning parameters and camera, ψ and the bones' clusters. Returns it with the search's
+/// stage reports and the azimuths.
+#[allow(clippy::too_many_arguments)]
+fn initial_model(
+    inputs: &ImageSet,
+    skeleton: &Skeleton,
+    cfg: &ReconstructConfig,
+    seed: u64,
+    device: &Device,
+    hooks: Hooks<'_>,
+    obs: &Observations,
+    ids: &[usize],
+) -> Result<(ArticulatedModel, Vec<StageReport>, Vec<f64>)> {
+    let n = inputs.len();
     let mut stages = Vec::new();
     let (azimuth, found) = if let Some(given) = skeleton_azimuths(inputs, skeleton)? {
         (given, None)
@@ -108,7 +203,6 @@ pub fn reconstruct_with_prior(
     };
     let mut model = ArticulatedModel::new(skeleton, n, &azimuth, cfg.init_scale, seed, device)?;
     model.camera_distance = cfg.camera_distance.filter(|&d| d > 0.0);
-    let ids: Vec<usize> = (0..n).collect();
     let mut agreed = None;
     if let Some(f) = found {
         f.params.copy_into(&model.instances)?;
@@ -121,7 +215,7 @@ pub fn reconstruct_with_prior(
             Some(c) => c,
             None => {
                 let level = cfg.joint_stages.first().map_or(2, |s| s.mesh_level);
-                let descs = describe_parts(&model, &ids, &ids, level, &obs.grid)?;
+                let descs = describe_parts(&model, ids, ids, level, &obs.grid)?;
                 let hyps: Vec<Vec<PartDescriptors>> = descs.into_iter().map(|d| vec![d]).collect();
                 let ious = vec![vec![1.0]; n];
                 consensus(&hyps, &ious, 0.0, model.num_parts(), obs.grid.dim)
@@ -130,44 +224,47 @@ pub fn reconstruct_with_prior(
         model.set_part_features(c.psi);
         model.set_bone_clusters(c.bone_clusters);
     }
-    let subject = Subject::Collection { ids: &ids, images: &ids };
-    let ctx = RunContext { obs: &obs, faces_per_pixel: cfg.faces_per_pixel, reg_level: cfg.reg_level, hooks, prior };
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let searched = !stages.is_empty();
-    for (si, stage) in cfg.joint_stages.iter().enumerate() {
-        // The search has run the global stage on the chosen hypotheses already (without
-        // the semantic terms, so with features it runs again).
-        if si == 0 && searched && obs.grid.dim == 0 && stage.iters <= cfg.azimuth_search.iters {
-            continue;
-        }
-        stages.push(run_stage(&mut model, stage, &subject, &ctx, &mut rng)?);
+    Ok((model, stages, azimuth))
+}
+
+/// Hands a checkpoint of the run to the hook, when there is one.
+fn save(
+    hooks: Hooks<'_>,
+    model: &ArticulatedModel,
+    details: &[InstanceDetail],
+    progress: &CheckpointProgress,
+    rng: &ChaCha8Rng,
+) -> Result<()> {
+    let Some(store) = hooks.checkpoint else { return Ok(()) };
+    let mut p = progress.clone();
+    p.camera_distance = model.camera_distance;
+    p.rng_word_pos = rng.get_word_pos().to_string();
+    store(&Checkpoint::of(model, details, p)?)
+}
+
+/// What the run is given, digested: the observations (images, masks, frame maps, feature
+/// grid), the skeleton, the configuration, the seed and the prior's mode and settings.
+fn run_fingerprint(
+    obs: &Observations,
+    skeleton: &Skeleton,
+    cfg: &ReconstructConfig,
+    seed: u64,
+    prior: Option<&crate::prior::context::Prior<'_>>,
+) -> Result<String> {
+    let mut f = Fingerprint::default();
+    f.text("artic3d reconstruction").text(&seed.to_string()).text(&skeleton.to_json_string());
+    f.text(&serde_json::to_string(cfg).map_err(|e| CoreError::Format(format!("configuration: {e}")))?);
+    match prior {
+        Some(p) => f.text(&format!("{:?} {}", p.mode, serde_json::to_string(&p.config).unwrap_or_default())),
+        None => f.text("no prior"),
+    };
+    for name in &obs.names {
+        f.text(name);
     }
-    let mut details = Vec::new();
-    let mut prior_usage = Vec::new();
-    if !cfg.instance_stages.is_empty() {
-        for id in 0..n {
-            let before = prior.map(|p| p.usage()).unwrap_or_default();
-            let (d, r) = refine_instance(&mut model, id, &cfg.instance_stages, &ctx, &mut rng)?;
-            details.push(d);
-            stages.extend(r);
-            if let Some(p) = prior {
-                let after = p.usage();
-                prior_usage.push(crate::prior::context::InstancePrior {
-                    image: obs.names[id].clone(),
-                    calls: after.calls - before.calls,
-                    seconds: after.seconds - before.seconds,
-                    peak_rss_bytes: crate::prior::context::peak_rss_bytes(),
-                });
-            }
-        }
+    f.tensor(&obs.images)?.tensor(&obs.masks)?.tensor(&obs.in_frame)?;
+    f.text(&format!("grid {} {}", obs.grid.hw, obs.grid.dim));
+    for v in obs.grid.features.iter().chain(&obs.grid.masks) {
+        f.floats(v);
     }
-    Ok(Reconstruction {
-        model,
-        obs,
-        stages,
-        initial_azimuth: azimuth,
-        details,
-        prior: prior.map(|p| p.mode),
-        prior_usage,
-    })
+    Ok(f.hex())
 }

@@ -62,15 +62,17 @@ fn cancellation_and_progress() {
     cfg.reg_level = 1;
     let seen = Mutex::new(Vec::new());
     let progress = |p: &artic3d_core::Progress<'_>| seen.lock().unwrap().push((p.stage.to_string(), p.iter));
-    let rec = artic3d_core::reconstruct(&inputs, &sk, &cfg, 0, &dev, Hooks { progress: Some(&progress), cancel: None })
-        .unwrap();
+    let rec =
+        artic3d_core::reconstruct(&inputs, &sk, &cfg, 0, &dev, Hooks { progress: Some(&progress), ..Hooks::default() })
+            .unwrap();
     assert_eq!(rec.stages.len(), 9);
     let seen = seen.into_inner().unwrap();
     assert_eq!(seen.len(), 18);
     assert_eq!(seen[0], ("G".to_string(), 1));
     let cancel = AtomicBool::new(true);
-    let err = artic3d_core::reconstruct(&inputs, &sk, &cfg, 0, &dev, Hooks { progress: None, cancel: Some(&cancel) })
-        .unwrap_err();
+    let err =
+        artic3d_core::reconstruct(&inputs, &sk, &cfg, 0, &dev, Hooks { cancel: Some(&cancel), ..Hooks::default() })
+            .unwrap_err();
     assert!(matches!(err, CoreError::Cancelled));
 }
 

@@ -239,20 +239,7 @@ pub fn novel_views(mesh: &ExportMesh) -> Result<Vec<RgbImage>> {
 /// `bone_rot`) and, after the instance stages, `instance.{i}.texture` and
 /// `instance.{i}.mlp.{layer}.*`.
 pub fn parameter_tensors(rec: &Reconstruction) -> HashMap<String, Tensor> {
-    let m = &rec.model;
-    let mut map: HashMap<String, Tensor> = HashMap::new();
-    map.insert("part_codes".into(), m.part_codes.as_tensor().clone());
-    map.insert("bone_rot_rest".into(), m.bone_rot_rest.clone());
-    map.insert("global_rot".into(), m.instances.global_rot.as_tensor().clone());
-    map.insert("global_trans".into(), m.instances.global_trans.as_tensor().clone());
-    map.insert("global_scale".into(), m.instances.global_scale.as_tensor().clone());
-    map.insert("bone_rot".into(), m.instances.bone_rot.as_tensor().clone());
-    map.extend(m.mlp.named());
-    for (i, d) in rec.details.iter().enumerate() {
-        map.insert(format!("instance.{i}.texture"), d.texture.as_tensor().clone());
-        map.extend(d.mlp.named().into_iter().map(|(k, v)| (format!("instance.{i}.{k}"), v)));
-    }
-    map
+    crate::checkpoint::model_tensors(&rec.model, &rec.details)
 }
 
 /// Tensors as a safetensors file's bytes.

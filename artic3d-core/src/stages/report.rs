@@ -1,4 +1,5 @@
-//! What a stage run reports back while it runs and when it ends, and how it is stopped.
+//! What a stage run reports back while it runs and when it ends, how it is stopped, and
+//! where its checkpoints go.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::AtomicBool;
@@ -25,10 +26,16 @@ pub struct Hooks<'a> {
     pub progress: Option<&'a (dyn Fn(&Progress<'_>) + Sync)>,
     /// Checked before every iteration; when set, the run stops with [`crate::CoreError::Cancelled`].
     pub cancel: Option<&'a AtomicBool>,
+    /// Called with a checkpoint at every stage boundary (to store it; the tensors share the
+    /// model's storage, so serialise them in the call). An error stops the run.
+    pub checkpoint: Option<&'a (dyn Fn(&crate::checkpoint::Checkpoint) -> crate::Result<()> + Sync)>,
+    /// A checkpoint to resume from; its fingerprint must be the run's
+    /// ([`crate::CoreError::CheckpointMismatch`] otherwise).
+    pub resume: Option<&'a crate::checkpoint::Checkpoint>,
 }
 
 /// Losses and time of one stage.
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StageReport {
     /// Stage name.
     pub name: String,

@@ -22,10 +22,12 @@ use crate::stages::subject::{RunContext, Subject};
 /// # Errors
 /// Tensor errors.
 pub fn recentre_rest_pose(model: &mut ArticulatedModel) -> Result<()> {
-    let br = model.instances.bone_rot.as_tensor();
+    // With no gradient (spec §9.2 step 1): a rest pose that kept the graph of `mu` would
+    // send later stages' gradients back into `bone_rot` through this mean.
+    let br = model.instances.bone_rot.as_tensor().detach();
     let mu = br.mean(0)?;
     model.instances.bone_rot.set(&br.broadcast_sub(&mu.unsqueeze(0)?)?)?;
-    model.bone_rot_rest = (&model.bone_rot_rest + mu)?;
+    model.bone_rot_rest = (&model.bone_rot_rest.detach() + mu)?;
     Ok(())
 }
 
