@@ -4,15 +4,16 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-use artic3d_core::{Hooks, ImageSet, Prior, PriorReport, Progress, ReconstructConfig, Reconstruction};
+use artic3d_core::checkpoint::Checkpoint;
+use artic3d_core::{CoreError, Hooks, ImageSet, Prior, PriorReport, Progress, ReconstructConfig, Reconstruction};
 use artic3d_diffusion::{DinoExtractor, DinoVariant, ExtractMode, Guided};
 use artic3d_skeleton::Skeleton;
 use artic3d_skeleton::discover::{Discovery, DiscoveryConfig};
 use candle_core::Device;
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, io_err};
 use crate::prior::{PriorChoice, PriorModels};
-use crate::run_folder::{RunFile, RunReport, RunSetup};
+use crate::run_folder::{CHECKPOINT_FILE, RunFile, RunReport, RunSetup};
 
 /// A progress callback.
 pub type ProgressFn = Arc<dyn Fn(&Progress<'_>) + Send + Sync>;
@@ -53,6 +54,7 @@ pub struct OptimizerBuilder {
     class_name: Option<String>,
     enhance: Option<bool>,
     low_memory: bool,
+    resume: bool,
 }
 
 /// A configured reconstruction, ready to [`Optimizer::run`].
@@ -68,6 +70,7 @@ pub struct Optimizer {
     cancel: Option<Arc<AtomicBool>>,
     prior: Option<PriorModels>,
     notes: Vec<String>,
+    resume: bool,
 }
 
 impl Optimizer {
@@ -144,13 +147,27 @@ impl Optimizer {
     /// # Errors
     /// Tensor errors, a non-finite loss, or cancellation.
     pub fn run(&self) -> Result<Reconstruction> {
+        self.run_with(None, None)
+    }
+
+    /// [`Optimizer::run`] handing a checkpoint to `checkpoint` at every stage boundary, and
+    /// resuming from `resume` when given (its fingerprint must be this run's:
+    /// [`artic3d_core::CoreError::CheckpointMismatch`] otherwise).
+    ///
+    /// # Errors
+    /// As [`Optimizer::run`], a checkpoint of another run, and the hook's errors.
+    pub fn run_with(
+        &self,
+        checkpoint: Option<&(dyn Fn(&Checkpoint) -> artic3d_core::Result<()> + Sync)>,
+        resume: Option<&Checkpoint>,
+    ) -> Result<Reconstruction> {
         let progress = self.progress.clone();
         let cb = move |p: &Progress<'_>| {
             if let Some(f) = &progress {
                 f(p);
             }
         };
-        let hooks = Hooks { progress: Some(&cb), cancel: self.cancel.as_deref(), ..Hooks::default() };
+        let hooks = Hooks { progress: Some(&cb), cancel: self.cancel.as_deref(), checkpoint, resume };
         let Some(p) = &self.prior else {
             return Ok(artic3d_core::reconstruct(
                 &self.inputs,
@@ -194,8 +211,32 @@ impl Optimizer {
     /// As [`Optimizer::run`], and I/O errors.
     pub fn run_to(&self, out: impl AsRef<Path>) -> Result<RunReport> {
         let start = std::time::Instant::now();
-        let rec = self.run()?;
-        crate::run_folder::write(out.as_ref(), &self.setup(), &rec, start.elapsed().as_secs_f64())
+        let out = out.as_ref();
+        let path = out.join(CHECKPOINT_FILE);
+        let resume = match self.resume && path.is_file() {
+            true => {
+                let bytes = std::fs::read(&path).map_err(io_err(&path))?;
+                Some(
+                    Checkpoint::from_bytes(&bytes, &self.device)
+                        .map_err(|e| Error::RunContents { path: path.clone(), message: e.to_string() })?,
+                )
+            }
+            false => None,
+        };
+        std::fs::create_dir_all(out).map_err(io_err(out))?;
+        let store = |ck: &Checkpoint| -> artic3d_core::Result<()> {
+            Ok(artic3d_render::image_io::write_atomic(&path, &ck.to_bytes()?)?)
+        };
+        let rec = self.run_with(Some(&store), resume.as_ref()).map_err(|e| match e {
+            Error::Core(ref c) if matches!(**c, CoreError::CheckpointMismatch { .. }) => {
+                Error::RunContents { path: path.clone(), message: e.to_string() }
+            }
+            e => e,
+        })?;
+        let report = crate::run_folder::write(out, &self.setup(), &rec, start.elapsed().as_secs_f64())?;
+        // The run folder is complete: the checkpoint has nothing left to resume.
+        std::fs::remove_file(&path).map_err(io_err(&path))?;
+        Ok(report)
     }
 }
 
@@ -328,6 +369,16 @@ impl OptimizerBuilder {
         self
     }
 
+    /// Whether [`Optimizer::run_to`] resumes from the run folder's checkpoint
+    /// (`OUT/checkpoint.safetensors`, written at every stage boundary and removed when the
+    /// folder is complete). Without one the run starts from the beginning; one written by
+    /// a run with other inputs, settings or seed is an error. Off by default: a new run
+    /// overwrites an old checkpoint.
+    pub fn resume(mut self, resume: bool) -> Self {
+        self.resume = resume;
+        self
+    }
+
     /// Loads the inputs and validates everything.
     ///
     /// # Errors
@@ -441,6 +492,7 @@ impl OptimizerBuilder {
             cancel: self.cancel,
             prior,
             notes,
+            resume: self.resume,
         })
     }
 }

@@ -12,6 +12,7 @@
 //! renders/NAME_overlay.png      part labels over the working crop
 //! renders/NAME_view_AZ.png      novel views
 //! renders/skeleton_overlay.png  when the skeleton was discovered
+//! checkpoint.safetensors        while the run is under way (resume with `--resume`)
 //! ```
 //!
 //! Every file is written atomically (a temporary file in the same folder, then renamed).
@@ -30,6 +31,10 @@ use artic3d_skeleton::discover::{Discovery, DiscoveryConfig};
 use serde::{Deserialize, Serialize};
 
 pub use artic3d_core::export::{RUN_FORMAT_VERSION, RunReport};
+
+/// The checkpoint a run folder holds while its run is under way
+/// ([`crate::OptimizerBuilder::resume`]); removed when the folder is complete.
+pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
 
 use crate::error::{Error, Result, io_err};
 

@@ -98,6 +98,11 @@ pub struct ReconstructArgs {
     /// Output run folder.
     #[arg(long)]
     out: PathBuf,
+    /// Resume from the checkpoint a stopped run left in --out (checkpoint.safetensors,
+    /// written after every stage); the same images, masks, features, skeleton, settings and
+    /// seed are required. Without a checkpoint the run starts from the beginning.
+    #[arg(long)]
+    resume: bool,
     /// No progress bars.
     #[arg(long)]
     quiet: bool,
@@ -144,7 +149,7 @@ pub fn run(a: ReconstructArgs) -> anyhow::Result<()> {
     if let Some(m) = &a.masks {
         builder = builder.masks(m);
     }
-    builder = builder.prior(a.prior.into()).enhance(!a.no_enhance).low_memory(a.low_memory);
+    builder = builder.prior(a.prior.into()).enhance(!a.no_enhance).low_memory(a.low_memory).resume(a.resume);
     if let Some(sd) = &a.sd {
         builder = builder.stable_diffusion(sd);
     }
@@ -176,7 +181,6 @@ pub fn run(a: ReconstructArgs) -> anyhow::Result<()> {
             }
         })
         .build()?;
-    let start = std::time::Instant::now();
     let prior = opt.prior_report();
     for n in &prior.notes {
         eprintln!("note: {n}");
@@ -198,13 +202,23 @@ pub fn run(a: ReconstructArgs) -> anyhow::Result<()> {
             d.skeleton.symmetric_bone_pairs().len()
         );
     }
-    let rec = opt.run()?;
+    let checkpoint = a.out.join(artic3d::run_folder::CHECKPOINT_FILE);
+    if a.resume {
+        match checkpoint.is_file() {
+            true => eprintln!("note: resuming from {}", checkpoint.display()),
+            false => eprintln!("note: no checkpoint in {}: starting from the beginning", a.out.display()),
+        }
+    }
+    let summary = opt.run_to(&a.out);
     if let Ok(mut g) = bar.lock()
         && let Some((_, b)) = g.take()
     {
         b.finish();
     }
-    let summary = artic3d::run_folder::write(&a.out, &opt.setup(), &rec, start.elapsed().as_secs_f64())?;
+    let summary = summary.with_context(|| match (a.resume, checkpoint.is_file()) {
+        (false, true) => format!("the run stopped; `--resume` continues from {}", checkpoint.display()),
+        _ => "the run stopped".to_string(),
+    })?;
     println!("wrote {}", a.out.display());
     if summary.prior.mode != "none" {
         let calls: usize = summary.prior.instances.iter().map(|i| i.calls).sum();
