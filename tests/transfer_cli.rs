@@ -73,7 +73,7 @@ fn bad_transfers_write_nothing() {
     let o = transfer("0000", &a, "texture", &out);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("RUN/NAME"));
-    // Another skeleton: the Fox's with one joint fewer is not the same rig.
+    // Another skeleton: the Fox's with its first part 1.5 times as long is not the same rig.
     let sk: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(root().join("examples/data/fox/skeleton.json")).unwrap())
             .unwrap();
