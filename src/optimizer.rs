@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-use artic3d_core::checkpoint::Checkpoint;
+use artic3d_core::checkpoint::{Checkpoint, CheckpointStore};
 use artic3d_core::{CoreError, Hooks, ImageSet, Prior, PriorReport, Progress, ReconstructConfig, Reconstruction};
 use artic3d_diffusion::{DinoExtractor, DinoVariant, ExtractMode, Guided};
 use artic3d_skeleton::Skeleton;
@@ -158,7 +158,7 @@ impl Optimizer {
     /// As [`Optimizer::run`], a checkpoint of another run, and the hook's errors.
     pub fn run_with(
         &self,
-        checkpoint: Option<&(dyn Fn(&Checkpoint) -> artic3d_core::Result<()> + Sync)>,
+        checkpoint: Option<&CheckpointStore<'_>>,
         resume: Option<&Checkpoint>,
     ) -> Result<Reconstruction> {
         let progress = self.progress.clone();

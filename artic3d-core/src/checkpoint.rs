@@ -28,6 +28,10 @@ const PROGRESS_KEY: &str = "artic3d_checkpoint";
 /// The checkpoint format's version.
 pub const CHECKPOINT_VERSION: u32 = 1;
 
+/// Where a run hands its checkpoints ([`crate::Hooks::checkpoint`]): a function that stores
+/// one, called at every stage boundary. An error it returns stops the run.
+pub type CheckpointStore<'a> = dyn Fn(&Checkpoint) -> Result<()> + Sync + 'a;
+
 /// Where a run stood at a stage boundary.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct CheckpointProgress {

@@ -28,7 +28,7 @@ pub struct Hooks<'a> {
     pub cancel: Option<&'a AtomicBool>,
     /// Called with a checkpoint at every stage boundary (to store it; the tensors share the
     /// model's storage, so serialise them in the call). An error stops the run.
-    pub checkpoint: Option<&'a (dyn Fn(&crate::checkpoint::Checkpoint) -> crate::Result<()> + Sync)>,
+    pub checkpoint: Option<&'a crate::checkpoint::CheckpointStore<'a>>,
     /// A checkpoint to resume from; its fingerprint must be the run's
     /// ([`crate::CoreError::CheckpointMismatch`] otherwise).
     pub resume: Option<&'a crate::checkpoint::Checkpoint>,
