@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 mod common;
 
 use artic3d::run_folder::CHECKPOINT_FILE;
-use common::{bin, demo_images, root, scratch, tiny_config};
+use common::{demo_images, root, scratch, tiny_config};
 
 fn optimizer(dir: &Path, seed: u64) -> artic3d::OptimizerBuilder {
     let run_file = artic3d::run_folder::read_run_file(&dir.join("tiny.toml")).unwrap();
@@ -64,7 +64,8 @@ fn a_stopped_run_resumes_into_the_folder_an_uninterrupted_run_writes() {
     assert!(!whole.join(CHECKPOINT_FILE).exists(), "a complete run folder keeps no checkpoint");
 
     // Stop the run when the first instance stage starts (all joint stages done).
-    let stopped = dir.join("stopped");
+    // `common::reconstruct_into_run` writes into `dir/run`.
+    let stopped = dir.join("run");
     let cancel = Arc::new(AtomicBool::new(false));
     let flag = cancel.clone();
     let err = optimizer(&dir, 2)
@@ -87,20 +88,12 @@ fn a_stopped_run_resumes_into_the_folder_an_uninterrupted_run_writes() {
     assert!(stopped.join(CHECKPOINT_FILE).is_file());
 
     // The CLI resumes it.
-    let o = bin()
-        .arg("reconstruct")
-        .arg("--images")
-        .arg(dir.join("images"))
-        .arg("--masks")
-        .arg(dir.join("masks"))
-        .arg("--skeleton")
-        .arg(root().join("examples/data/fox/skeleton.json"))
-        .arg("--config")
-        .arg(dir.join("tiny.toml"))
-        .args(["--seed", "2", "--quiet", "--resume", "--out"])
-        .arg(&stopped)
-        .output()
-        .unwrap();
+    let o = common::reconstruct_into_run(
+        &dir,
+        &root().join("examples/data/fox/skeleton.json"),
+        &dir.join("tiny.toml"),
+        &["--seed", "2", "--resume"],
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stderr).contains("resuming from"));
     assert!(!stopped.join(CHECKPOINT_FILE).exists());
