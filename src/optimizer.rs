@@ -55,6 +55,7 @@ pub struct OptimizerBuilder {
     enhance: Option<bool>,
     low_memory: bool,
     resume: bool,
+    enhanced_photos: Option<PathBuf>,
 }
 
 /// A configured reconstruction, ready to [`Optimizer::run`].
@@ -224,6 +225,10 @@ impl Optimizer {
             false => None,
         };
         std::fs::create_dir_all(out).map_err(io_err(out))?;
+        if self.prior.as_ref().is_some_and(|p| p.report.enhanced) {
+            // Kept so that a resumed run reads them instead of enhancing again.
+            crate::run_folder::write_photos(&out.join(crate::run_folder::ENHANCED_DIR), &self.inputs)?;
+        }
         let store = |ck: &Checkpoint| -> artic3d_core::Result<()> {
             Ok(artic3d_render::image_io::write_atomic(&path, &ck.to_bytes()?)?)
         };
@@ -332,6 +337,16 @@ impl OptimizerBuilder {
         self
     }
 
+    /// Photos enhanced earlier, `dir/NAME.png` for every image (a run folder's
+    /// [`crate::run_folder::ENHANCED_DIR`]): a run that would enhance reads them instead of
+    /// enhancing again. `artic3d reconstruct --resume` passes the run folder's own, so a
+    /// resumed run skips the enhancement. A missing file, or one of another size than its
+    /// photo, is an error when the optimizer is built.
+    pub fn enhanced_photos(mut self, dir: impl AsRef<Path>) -> Self {
+        self.enhanced_photos = Some(dir.as_ref().to_path_buf());
+        self
+    }
+
     /// Drop the Stable Diffusion networks between the enhancement and the instance stages
     /// (they are read again from disk), for machines short of memory.
     pub fn low_memory(mut self, on: bool) -> Self {
@@ -431,7 +446,15 @@ impl OptimizerBuilder {
         // enhanced photos — features computed here again, masks estimated again from them.
         let inputs = match prior.as_mut() {
             Some(p) if self.enhance.unwrap_or(true) => {
-                let enhanced = p.enhance(&inputs, &config.enhance, self.seed, &device)?;
+                let enhanced = match &self.enhanced_photos {
+                    Some(dir) => {
+                        let e = crate::run_folder::read_photos(dir, &inputs)?;
+                        p.report.enhanced = true;
+                        notes.push(format!("enhanced photos read from {}", dir.display()));
+                        e
+                    }
+                    None => p.enhance(&inputs, &config.enhance, self.seed, &device)?,
+                };
                 let enhanced = match (&dino_extractor, inputs.features()) {
                     (Some(dino), _) => {
                         // The extractor loaded for the photos describes the enhanced ones too.

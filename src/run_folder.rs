@@ -12,6 +12,7 @@
 //! renders/NAME_overlay.png      part labels over the working crop
 //! renders/NAME_view_AZ.png      novel views
 //! renders/skeleton_overlay.png  when the skeleton was discovered
+//! enhanced/NAME.png             the enhanced photos, when the prior enhanced them
 //! checkpoint.safetensors        while the run is under way (resume with `--resume`)
 //! ```
 //!
@@ -36,7 +37,51 @@ pub use artic3d_core::export::{RUN_FORMAT_VERSION, RunReport};
 /// ([`crate::OptimizerBuilder::resume`]); removed when the folder is complete.
 pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
 
+/// The folder of a run folder that keeps the enhanced photos (`enhanced/NAME.png`), which a
+/// resumed run reads instead of enhancing again ([`crate::OptimizerBuilder::enhanced_photos`]).
+pub const ENHANCED_DIR: &str = "enhanced";
+
 use crate::error::{Error, Result, io_err};
+
+/// Writes `inputs`' photos as `dir/NAME.png` (8-bit; exact for enhanced photos, which are
+/// 8-bit images).
+///
+/// # Errors
+/// I/O and encoding errors.
+pub fn write_photos(dir: &Path, inputs: &ImageSet) -> Result<()> {
+    create_dir(dir)?;
+    for img in inputs.iter() {
+        write_png(&dir.join(format!("{}.png", img.name)), &img.to_rgb8())?;
+    }
+    Ok(())
+}
+
+/// `inputs` with the colours of `dir/NAME.png` for every image NAME (masks, names and
+/// features kept), as [`write_photos`] wrote them.
+///
+/// # Errors
+/// [`Error::RunContents`] naming the file when one is missing, unreadable or of another size.
+pub fn read_photos(dir: &Path, inputs: &ImageSet) -> Result<ImageSet> {
+    let mut images = Vec::with_capacity(inputs.len());
+    for img in inputs.iter() {
+        let path = dir.join(format!("{}.png", img.name));
+        let bad = |message: String| Error::RunContents { path: path.clone(), message };
+        if !path.is_file() {
+            return Err(bad(format!("missing: the enhanced photo of \"{}\"", img.name)));
+        }
+        let rgb = image::open(&path).map_err(|e| bad(e.to_string()))?.into_rgb8();
+        let (w, h) = rgb.dimensions();
+        let same = img.with_rgb8(&rgb).ok_or_else(|| {
+            bad(format!("is {w}×{h}, but the photo \"{}\" is {}×{}", img.name, img.width, img.height))
+        })?;
+        images.push(same);
+    }
+    let set = ImageSet::new(images)?;
+    match inputs.features() {
+        Some(f) => Ok(set.with_features(f.to_vec())?),
+        None => Ok(set),
+    }
+}
 
 /// The generator string of the GLBs.
 const GENERATOR: &str = concat!("artic3d ", env!("CARGO_PKG_VERSION"));

@@ -2,7 +2,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use artic3d::core::{EnhanceConfig, ImageSet};
 use clap::Args;
 
@@ -40,14 +39,7 @@ pub fn run(a: EnhanceArgs) -> anyhow::Result<()> {
     for n in &notes {
         eprintln!("note: {n}");
     }
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    for img in out.iter() {
-        let rgb: Vec<u8> = img.rgb.iter().map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
-        let buf = image::RgbImage::from_raw(img.width, img.height, rgb).context("image buffer")?;
-        let mut bytes = std::io::Cursor::new(Vec::new());
-        buf.write_to(&mut bytes, image::ImageFormat::Png)?;
-        artic3d::run_folder::write_atomic(&a.out.join(format!("{}.png", img.name)), bytes.get_ref())?;
-    }
+    artic3d::run_folder::write_photos(&a.out, &out)?;
     println!("enhanced {} photos into {} in {:.1} s", out.len(), a.out.display(), start.elapsed().as_secs_f64());
     Ok(())
 }

@@ -150,6 +150,11 @@ pub fn run(a: ReconstructArgs) -> anyhow::Result<()> {
         builder = builder.masks(m);
     }
     builder = builder.prior(a.prior.into()).enhance(!a.no_enhance).low_memory(a.low_memory).resume(a.resume);
+    let enhanced = a.out.join(artic3d::run_folder::ENHANCED_DIR);
+    if a.resume && a.out.join(artic3d::run_folder::CHECKPOINT_FILE).is_file() && enhanced.is_dir() {
+        // The stopped run's enhanced photos: resuming does not enhance again.
+        builder = builder.enhanced_photos(enhanced);
+    }
     if let Some(sd) = &a.sd {
         builder = builder.stable_diffusion(sd);
     }

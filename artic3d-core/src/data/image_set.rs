@@ -61,6 +61,33 @@ impl InputImage {
         )
     }
 
+    /// The photo as 8-bit RGB (each value rounded: `round(255·v)`). For photos read from
+    /// 8-bit files, and for [`InputImage::quantize`]d ones, reading the result back
+    /// ([`InputImage::with_rgb8`]) gives the same values bit for bit.
+    pub fn to_rgb8(&self) -> image::RgbImage {
+        let rgb = self.rgb.iter().map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
+        image::RgbImage::from_raw(self.width, self.height, rgb).unwrap_or_default()
+    }
+
+    /// Rounds every colour to the nearest of the 256 levels of an 8-bit file (values read
+    /// from 8-bit files are unchanged).
+    pub fn quantize(&mut self) {
+        for v in &mut self.rgb {
+            *v = f32::from((v.clamp(0.0, 1.0) * 255.0).round() as u8) / 255.0;
+        }
+    }
+
+    /// The same image (name, mask) with the colours of `rgb`; `None` when `rgb` is not the
+    /// image's size.
+    pub fn with_rgb8(&self, rgb: &image::RgbImage) -> Option<Self> {
+        if rgb.dimensions() != (self.width, self.height) {
+            return None;
+        }
+        let mut out = self.clone();
+        out.rgb = rgb.pixels().flat_map(|p| p.0.map(|c| f32::from(c) / 255.0)).collect();
+        Some(out)
+    }
+
     /// Whether the image has a mask (an image read without one has an empty `mask` until
     /// [`ImageSet::with_masks`] gives it one).
     pub fn has_mask(&self) -> bool {

@@ -3,6 +3,9 @@
 //! result is written back over the crop's pixels — so every later step (features, masks,
 //! texture targets) reads the enhanced photo in the photo's own coordinates. Parts of the
 //! crop outside the photo are enhanced too but not kept: the photo's frame stays its frame.
+//! The enhanced photos are 8-bit images, as the reference stores them (`images.npy`,
+//! uint8; rounded here where the reference truncates), so a run folder's PNG copies of them
+//! are exact.
 
 use artic3d_diffusion::{Dass, NoiseSource};
 use candle_core::{Device, Tensor};
@@ -82,6 +85,7 @@ pub fn enhance_images(
         let y: Vec<f32> = y.permute((0, 2, 3, 1))?.flatten_all()?.to_vec1()?;
         let mut e = img.clone();
         paste(&mut e, &crop, &y, size);
+        e.quantize();
         out.push(e);
     }
     ImageSet::new(out)
