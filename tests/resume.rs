@@ -61,6 +61,34 @@ fn contents(run: &Path) -> Vec<(String, Vec<u8>)> {
     out
 }
 
+/// Runs `builder` into `out` and stops it when the first instance stage starts (all joint
+/// stages done).
+fn stop_when_instances_start(builder: artic3d::OptimizerBuilder, out: &Path) {
+    let cancel = Arc::new(AtomicBool::new(false));
+    let flag = cancel.clone();
+    let stopping = builder.cancel_flag(cancel).progress(move |p| {
+        if p.stage.starts_with("I1") {
+            flag.store(true, Ordering::Relaxed);
+        }
+    });
+    let err = stopping.build().unwrap().run_to(out).unwrap_err();
+    assert!(err.to_string().contains("cancelled"), "{err}");
+}
+
+/// The two run folders hold the same files with the same bytes (timings aside).
+fn assert_same_files(whole: &Path, resumed: &Path) {
+    let (a, b) = (contents(whole), contents(resumed));
+    assert_eq!(a.iter().map(|f| &f.0).collect::<Vec<_>>(), b.iter().map(|f| &f.0).collect::<Vec<_>>());
+    for ((name, x), (_, y)) in a.iter().zip(&b) {
+        assert!(
+            x == y,
+            "{name} differs between the whole run and the resumed one:\n{}\n{}",
+            String::from_utf8_lossy(x),
+            String::from_utf8_lossy(y)
+        );
+    }
+}
+
 #[test]
 fn a_stopped_run_resumes_into_the_folder_an_uninterrupted_run_writes() {
     let dir = scratch("resume", "run");
@@ -73,20 +101,7 @@ fn a_stopped_run_resumes_into_the_folder_an_uninterrupted_run_writes() {
     // Stop the run when the first instance stage starts (all joint stages done).
     // `common::reconstruct_into_run` writes into `dir/run`.
     let stopped = dir.join("run");
-    let cancel = Arc::new(AtomicBool::new(false));
-    let flag = cancel.clone();
-    let err = optimizer(&dir, 2)
-        .cancel_flag(cancel)
-        .progress(move |p| {
-            if p.stage.starts_with("I1") {
-                flag.store(true, Ordering::Relaxed);
-            }
-        })
-        .build()
-        .unwrap()
-        .run_to(&stopped)
-        .unwrap_err();
-    assert!(err.to_string().contains("cancelled"), "{err}");
+    stop_when_instances_start(optimizer(&dir, 2), &stopped);
     assert!(stopped.join(CHECKPOINT_FILE).is_file() && !stopped.join("report.json").exists());
 
     // Another seed is another run: refused, checkpoint kept.
@@ -104,16 +119,7 @@ fn a_stopped_run_resumes_into_the_folder_an_uninterrupted_run_writes() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stderr).contains("resuming from"));
     assert!(!stopped.join(CHECKPOINT_FILE).exists());
-    let (a, b) = (contents(&whole), contents(&stopped));
-    assert_eq!(a.iter().map(|f| &f.0).collect::<Vec<_>>(), b.iter().map(|f| &f.0).collect::<Vec<_>>());
-    for ((name, x), (_, y)) in a.iter().zip(&b) {
-        assert!(
-            x == y,
-            "{name} differs between the whole run and the resumed one:\n{}\n{}",
-            String::from_utf8_lossy(x),
-            String::from_utf8_lossy(y)
-        );
-    }
+    assert_same_files(&whole, &stopped);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -134,19 +140,7 @@ fn a_resumed_run_reads_its_enhanced_photos_instead_of_enhancing_again() {
 
     // Stopped when the first instance stage starts: the enhanced photos are already there.
     let stopped = dir.join("run");
-    let cancel = Arc::new(AtomicBool::new(false));
-    let flag = cancel.clone();
-    let err = with_prior()
-        .cancel_flag(cancel)
-        .progress(move |p| {
-            if p.stage.starts_with("I1") {
-                flag.store(true, Ordering::Relaxed);
-            }
-        })
-        .build()
-        .unwrap()
-        .run_to(&stopped);
-    assert!(err.unwrap_err().to_string().contains("cancelled"));
+    stop_when_instances_start(with_prior(), &stopped);
     assert!(stopped.join(CHECKPOINT_FILE).is_file() && enhanced(&stopped).join("0001.png").is_file());
 
     // A folder without one of the photos is an error naming the file, when built.
@@ -169,15 +163,6 @@ fn a_resumed_run_reads_its_enhanced_photos_instead_of_enhancing_again() {
         serde_json::from_slice(&std::fs::read(stopped.join("report.json")).unwrap()).unwrap();
     let notes = report["prior"]["notes"].to_string();
     assert!(notes.contains("enhanced photos read from") && report["prior"]["enhanced"] == true, "{notes}");
-    let (a, b) = (contents(&whole), contents(&stopped));
-    assert_eq!(a.iter().map(|f| &f.0).collect::<Vec<_>>(), b.iter().map(|f| &f.0).collect::<Vec<_>>());
-    for ((name, x), (_, y)) in a.iter().zip(&b) {
-        assert!(
-            x == y,
-            "{name} differs between the whole run and the resumed one:\n{}\n{}",
-            String::from_utf8_lossy(x),
-            String::from_utf8_lossy(y)
-        );
-    }
+    assert_same_files(&whole, &stopped);
     let _ = std::fs::remove_dir_all(&dir);
 }
