@@ -143,3 +143,25 @@ fn side_data_is_matched_by_name() {
     assert!(ImageSet::new(vec![im("a"), im("a")]).is_err());
     assert!(ImageSet::new(vec![InputImage { mask: vec![0.0; 32 * 32], ..im("a") }]).is_err());
 }
+
+#[test]
+fn eight_bit_round_trips_are_exact() {
+    // Every level of an 8-bit file, then values between levels.
+    let levels: Vec<f32> = (0..=255u8).flat_map(|v| [f32::from(v) / 255.0; 3]).collect();
+    let photo = InputImage { name: "p".into(), rgb: levels.clone(), mask: vec![1.0; 256], width: 16, height: 16 };
+    // Photos read from 8-bit files are unchanged by quantisation and by a round trip.
+    let mut q = photo.clone();
+    q.quantize();
+    assert_eq!(q.rgb, levels);
+    assert_eq!(photo.with_rgb8(&photo.to_rgb8()).unwrap().rgb, levels);
+    // Off-level values go to the nearest level, and come back from 8 bits bit for bit.
+    let mut off = photo.clone();
+    for (k, v) in off.rgb.iter_mut().enumerate() {
+        *v = (*v + 0.4 / 255.0 * if k % 2 == 0 { 1.0 } else { -1.0 }).clamp(-0.1, 1.1);
+    }
+    off.quantize();
+    assert_eq!(off.rgb, levels);
+    assert_eq!(off.with_rgb8(&off.to_rgb8()).unwrap().rgb, off.rgb);
+    // Another size is refused.
+    assert!(photo.with_rgb8(&RgbImage::new(8, 8)).is_none());
+}
