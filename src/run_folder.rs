@@ -56,8 +56,9 @@ pub fn write_photos(dir: &Path, inputs: &ImageSet) -> Result<()> {
     Ok(())
 }
 
-/// `inputs` with the colours of `dir/NAME.png` for every image NAME (masks, names and
-/// features kept), as [`write_photos`] wrote them.
+/// `inputs` with the colours of `dir/NAME.png` for every image NAME (names and masks kept;
+/// no features, as [`artic3d_core::enhance_images`] returns them), as [`write_photos`]
+/// wrote them.
 ///
 /// # Errors
 /// [`Error::RunContents`] naming the file when one is missing, unreadable or of another size.
@@ -76,11 +77,7 @@ pub fn read_photos(dir: &Path, inputs: &ImageSet) -> Result<ImageSet> {
         })?;
         images.push(same);
     }
-    let set = ImageSet::new(images)?;
-    match inputs.features() {
-        Some(f) => Ok(set.with_features(f.to_vec())?),
-        None => Ok(set),
-    }
+    Ok(ImageSet::new(images)?)
 }
 
 /// The generator string of the GLBs.

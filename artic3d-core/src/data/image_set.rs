@@ -65,7 +65,7 @@ impl InputImage {
     /// 8-bit files, and for [`InputImage::quantize`]d ones, reading the result back
     /// ([`InputImage::with_rgb8`]) gives the same values bit for bit.
     pub fn to_rgb8(&self) -> image::RgbImage {
-        let rgb = self.rgb.iter().map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
+        let rgb = self.rgb.iter().map(|&v| level(v)).collect();
         image::RgbImage::from_raw(self.width, self.height, rgb).unwrap_or_default()
     }
 
@@ -73,7 +73,7 @@ impl InputImage {
     /// from 8-bit files are unchanged).
     pub fn quantize(&mut self) {
         for v in &mut self.rgb {
-            *v = f32::from((v.clamp(0.0, 1.0) * 255.0).round() as u8) / 255.0;
+            *v = unit(level(*v));
         }
     }
 
@@ -84,7 +84,7 @@ impl InputImage {
             return None;
         }
         let mut out = self.clone();
-        out.rgb = rgb.pixels().flat_map(|p| p.0.map(|c| f32::from(c) / 255.0)).collect();
+        out.rgb = unit_rgb(rgb);
         Some(out)
     }
 
@@ -150,6 +150,21 @@ impl std::ops::Deref for ImageSet {
     fn deref(&self) -> &[InputImage] {
         &self.images
     }
+}
+
+/// The nearest 8-bit level of a colour value in `[0, 1]` (clamped).
+fn level(v: f32) -> u8 {
+    (v.clamp(0.0, 1.0) * 255.0).round() as u8
+}
+
+/// The colour value of an 8-bit level; `unit(level(unit(c))) == unit(c)` for every level.
+fn unit(c: u8) -> f32 {
+    f32::from(c) / 255.0
+}
+
+/// An 8-bit image's colours, row-major, in `[0, 1]`.
+fn unit_rgb(img: &image::RgbImage) -> Vec<f32> {
+    img.pixels().flat_map(|p| p.0.map(unit)).collect()
 }
 
 /// Decodes a photo or mask with its EXIF orientation applied.
@@ -263,7 +278,7 @@ impl ImageSet {
                 }
                 None => Vec::new(),
             };
-            let rgb = img.pixels().flat_map(|p| p.0.map(|c| f32::from(c) / 255.0)).collect();
+            let rgb = unit_rgb(&img);
             out.push(InputImage { name, rgb, mask, width: w, height: h });
         }
         Ok(Self { images: out, features: None })
