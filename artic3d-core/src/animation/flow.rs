@@ -82,7 +82,6 @@ impl Correspondences {
         let (lw, lh) = (w / cell, h / cell);
         let mut flow = LatentFlow::identity(lh, lw);
         let area = (cell * cell) as f64;
-        let mut covered = vec![0usize; lw * lh];
         for r in 0..lh {
             for c in 0..lw {
                 let mut sum = [0.0f64; 2];
@@ -95,18 +94,12 @@ impl Correspondences {
                     }
                 }
                 let i = r * lw + c;
-                covered[i] = n;
                 if n > 0 {
                     let mean = [sum[0] / n as f64, sum[1] / n as f64];
                     flow.grid[i] = [(2.0 * mean[0] / w as f64 - 1.0) as f32, (2.0 * mean[1] / h as f64 - 1.0) as f32];
-                    flow.valid[i] = (n as f64 / area) as f32;
                 }
-            }
-        }
-        for (i, n) in covered.iter().enumerate() {
-            // Uncovered blocks keep the identity position and count for nothing.
-            if *n == 0 {
-                flow.valid[i] = 0.0;
+                // Uncovered blocks keep the identity position and count for nothing.
+                flow.valid[i] = (n as f64 / area) as f32;
             }
         }
         Ok(flow)
