@@ -9,8 +9,8 @@ use std::path::{Path, PathBuf};
 
 use artic3d_core::CoreError;
 use artic3d_core::animation::{
-    AnimatedInstance, TunedFrames, animation_prompt, crop_camera, distinct_prefix, fine_tune_frames, gif_bytes,
-    grid_image, playback_order,
+    AnimatedInstance, TunedFrames, animation_prompt, crop_camera, distinct_prefix, fine_tune_frames, frame_delays,
+    gif_bytes, grid_image, playback_order,
 };
 use artic3d_core::export::RunReport;
 use artic3d_diffusion::{
@@ -78,18 +78,6 @@ fn run_class(run: &Path) -> Option<String> {
     report.prior.class.filter(|c| !c.trim().is_empty())
 }
 
-/// The frame times' spacing, as the GIF shows them.
-fn delays(times: &[f64]) -> Vec<f64> {
-    let n = times.len();
-    (0..n)
-        .map(|i| match (i + 1 < n, i > 0) {
-            (true, _) => times[i + 1] - times[i],
-            (false, true) => times[i] - times[i - 1],
-            _ => 0.0,
-        })
-        .collect()
-}
-
 /// Fine-tunes the frames of `anim` (instance `name` of the run folder `run`, animated by
 /// [`crate::animate::animate`]) with T-DASS. Weights are looked for first: without them the
 /// outcome is [`TdassOutcome::Skipped`] with the reason. `progress` sees every iteration.
@@ -153,7 +141,7 @@ pub fn fine_tune(
     )?;
     let order = playback_order(k, anim.frames.len());
     let frames: Vec<RgbImage> = order.iter().map(|&i| tuned[i].clone()).collect();
-    let d = delays(&anim.times);
+    let d = frame_delays(&anim.times);
     let gif = gif_bytes(&frames, &d)?;
     let pairs: Vec<RgbImage> =
         anim.frames.iter().zip(&frames).map(|(a, b)| grid_image(&[vec![a.clone(), b.clone()]])).collect();

@@ -28,5 +28,5 @@ pub use gltf::{RotationTracks, animate_glb};
 pub use instance::{AnimatedInstance, animate_instance, instance_frame};
 pub use keys::{Key, KeyBase, KeyPoses, Keyframes};
 pub use kinematics::{GlobalPose, RigPose, move_points, part_deltas, rig_poses};
-pub use sequence::{Frame, REFERENCE_FPS, REFERENCE_FRAMES, Sequence, bone_names};
+pub use sequence::{Frame, REFERENCE_FPS, REFERENCE_FRAMES, Sequence, bone_names, frame_delays};
 pub use tdass::{TunedFrames, animation_prompt, distinct_prefix, fine_tune_frames, playback_order};

@@ -115,19 +115,25 @@ impl Sequence {
         self.frames.first().map_or(0, |f| f.bone_rot.len())
     }
 
-    /// The time between consecutive frames, seconds (0 for fewer than two).
+    /// The time between consecutive frames, seconds ([`frame_delays`] of the frames' times).
     pub fn delays(&self) -> Vec<f64> {
-        let n = self.frames.len();
-        (0..n)
-            .map(|i| {
-                if i + 1 < n {
-                    self.frames[i + 1].time - self.frames[i].time
-                } else if i > 0 {
-                    self.frames[i].time - self.frames[i - 1].time
-                } else {
-                    0.0
-                }
-            })
-            .collect()
+        frame_delays(&self.frames.iter().map(|f| f.time).collect::<Vec<_>>())
     }
+}
+
+/// How long each frame of a playback at `times` (seconds) is shown: until the next frame;
+/// the last as long as the one before it; 0 for a single frame.
+pub fn frame_delays(times: &[f64]) -> Vec<f64> {
+    let n = times.len();
+    (0..n)
+        .map(|i| {
+            if i + 1 < n {
+                times[i + 1] - times[i]
+            } else if i > 0 {
+                times[i] - times[i - 1]
+            } else {
+                0.0
+            }
+        })
+        .collect()
 }
