@@ -116,10 +116,15 @@ pub fn fixtures_dir() -> PathBuf {
     workspace_root().join("fixtures")
 }
 
-/// The folders parity cases are collected from: `fixtures/parity` of the repository, plus
-/// the folder `ARTIC3D_PARITY_DIR` names when it is set.
+/// The in-repository folders of parity cases: `fixtures/parity` (weights ~ N(0, 0.05)) and
+/// `fixtures/parity-std02` (weights ~ N(0, 0.2), where activations reach the ranges real
+/// checkpoints produce and approximations such as a tanh GELU show).
+pub const PARITY_SETS: [&str; 2] = ["parity", "parity-std02"];
+
+/// The folders parity cases are collected from: the repository's [`PARITY_SETS`], plus the
+/// folder `ARTIC3D_PARITY_DIR` names when it is set.
 pub fn parity_roots() -> Vec<PathBuf> {
-    let mut roots = vec![fixtures_dir().join("parity")];
+    let mut roots: Vec<PathBuf> = PARITY_SETS.iter().map(|set| fixtures_dir().join(set)).collect();
     if let Some(extra) = std::env::var_os(PARITY_DIR_ENV) {
         roots.push(PathBuf::from(extra));
     }

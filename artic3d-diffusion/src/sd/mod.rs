@@ -4,17 +4,20 @@
 //! ([`text::SdTextEncoder`]) and the folder loader ([`pipeline::StableDiffusion`]).
 //!
 //! Everything is built from the diffusers / transformers `config.json` files of a local
-//! download; candle-transformers' Stable Diffusion blocks (ResNet, spatial transformer, VAE
-//! blocks, timestep embedding) do the work where they match the reference, and this module
-//! adds what they lack (see `docs/notes/sd.md`).
+//! download; candle-transformers' Stable Diffusion blocks (ResNet, VAE blocks, timestep
+//! embedding) do the work where they match the reference, and this module adds what they lack
+//! or get wrong — the spatial transformer with the exact GELU, the VAE attention in the model's
+//! dtype (see `docs/notes/sd.md` for the audit against diffusers).
 
 pub mod files;
 pub mod pipeline;
 pub mod text;
+pub(crate) mod transformer;
 pub mod unet;
 pub mod unet_config;
 pub mod vae;
 pub mod vae_config;
+pub(crate) mod vae_mid;
 
 /// Reads a JSON file into a value, naming the file on failure.
 pub(crate) fn read_json(path: &std::path::Path) -> crate::error::Result<serde_json::Value> {

@@ -1,25 +1,23 @@
 //! The SD 2.x conditional UNet (diffusers `UNet2DConditionModel`), ε-prediction.
 //!
-//! Assembled from candle-transformers' public blocks — [`ResnetBlock2D`], [`SpatialTransformer`]
-//! (linear or 1×1-conv projections, GEGLU feed-forward), [`UNetMidBlock2DCrossAttn`] and the
-//! timestep embedding — around down / up blocks of our own: candle's `DownBlock2D` and
-//! `UpBlock2D` build their ResNets with 32 GroupNorm groups whatever `norm_num_groups` says,
-//! and its samplers are private. The sinusoidal timestep embedding is computed in float32 (as
-//! diffusers does) whatever the weights' dtype.
+//! Assembled from candle-transformers' [`ResnetBlock2D`] and timestep embedding around blocks
+//! of our own: the spatial transformer (`sd/transformer.rs`, whose GEGLU uses the exact
+//! GELU as diffusers does; candle's uses the tanh approximation), the mid block built on it,
+//! and the down / up blocks (candle's `DownBlock2D` and `UpBlock2D` build their ResNets with 32
+//! GroupNorm groups whatever `norm_num_groups` says, and its samplers are private). The
+//! sinusoidal timestep embedding is computed in float32 (as diffusers does) whatever the
+//! weights' dtype. `docs/notes/sd.md` lists every point checked against diffusers.
 
 use std::path::Path;
 
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{Conv2d, Conv2dConfig, GroupNorm, VarBuilder};
-use candle_transformers::models::stable_diffusion::attention::{SpatialTransformer, SpatialTransformerConfig};
 use candle_transformers::models::stable_diffusion::embeddings::{TimestepEmbedding, Timesteps};
 use candle_transformers::models::stable_diffusion::resnet::{ResnetBlock2D, ResnetBlock2DConfig};
-use candle_transformers::models::stable_diffusion::unet_2d_blocks::{
-    UNetMidBlock2DCrossAttn, UNetMidBlock2DCrossAttnConfig,
-};
 
 use crate::error::{DiffusionError, Result};
 use crate::sd::files::{WeightsKind, find_weights};
+use crate::sd::transformer::SpatialTransformer;
 use crate::sd::unet_config::SdUnetConfig;
 use crate::weights::Weights;
 
@@ -32,6 +30,22 @@ struct Level {
     sampler: Option<Conv2d>,
 }
 
+/// diffusers' `UNetMidBlock2DCrossAttn` with one layer: ResNet → transformer → ResNet.
+#[derive(Debug)]
+struct MidBlock {
+    resnet_in: ResnetBlock2D,
+    attention: SpatialTransformer,
+    resnet_out: ResnetBlock2D,
+}
+
+impl MidBlock {
+    fn forward(&self, xs: &Tensor, temb: &Tensor, context: &Tensor) -> candle_core::Result<Tensor> {
+        let xs = self.resnet_in.forward(xs, Some(temb))?;
+        let xs = self.attention.forward(&xs, context)?;
+        self.resnet_out.forward(&xs, Some(temb))
+    }
+}
+
 /// The conditional UNet of Stable Diffusion 2.1-base.
 #[derive(Debug)]
 pub struct SdUnet {
@@ -39,7 +53,7 @@ pub struct SdUnet {
     time_proj: Timesteps,
     time_embedding: TimestepEmbedding,
     down: Vec<Level>,
-    mid: UNetMidBlock2DCrossAttn,
+    mid: MidBlock,
     up: Vec<Level>,
     conv_norm_out: GroupNorm,
     conv_out: Conv2d,
@@ -93,24 +107,26 @@ impl SdUnet {
         let conv_in = conv(vb, "conv_in", config.in_channels, ch[0], 3, 1, 1)?;
         let time_proj = Timesteps::new(ch[0], c.flip_sin_to_cos, c.freq_shift);
         let time_embedding = TimestepEmbedding::new(vb.pp("time_embedding"), ch[0], temb)?;
-        let resnet_cfg = |out: usize| ResnetBlock2DConfig {
+        let resnet_cfg_scaled = |out: usize, output_scale_factor: f64| ResnetBlock2DConfig {
             out_channels: Some(out),
             temb_channels: Some(temb),
             groups: c.norm_num_groups,
             groups_out: None,
             eps: c.norm_eps,
             use_in_shortcut: None,
-            output_scale_factor: 1.0,
+            output_scale_factor,
         };
+        let resnet_cfg = |out: usize| resnet_cfg_scaled(out, 1.0);
         let transformer = |vb: VarBuilder<'static>, channels: usize, heads: usize, depth: usize| {
-            let cfg = SpatialTransformerConfig {
+            SpatialTransformer::new(
+                vb,
+                channels,
+                heads,
                 depth,
-                num_groups: c.norm_num_groups,
-                context_dim: Some(c.cross_attention_dim),
-                sliced_attention_size: None,
-                use_linear_projection: c.use_linear_projection,
-            };
-            SpatialTransformer::new(vb, channels, heads, channels / heads, false, cfg)
+                c.norm_num_groups,
+                c.cross_attention_dim,
+                c.use_linear_projection,
+            )
         };
         let mut down = Vec::with_capacity(n);
         for (i, block) in c.blocks.iter().enumerate() {
@@ -133,18 +149,18 @@ impl SdUnet {
             down.push(level);
         }
         let last = c.blocks[n - 1];
-        let mid_cfg = UNetMidBlock2DCrossAttnConfig {
-            num_layers: 1,
-            resnet_eps: c.norm_eps,
-            resnet_groups: Some(c.norm_num_groups),
-            attn_num_head_channels: last.attention_head_dim,
-            output_scale_factor: c.mid_block_scale_factor,
-            cross_attn_dim: c.cross_attention_dim,
-            sliced_attention_size: None,
-            use_linear_projection: c.use_linear_projection,
-            transformer_layers_per_block: last.use_cross_attn.unwrap_or(1),
+        let mid_vb = vb.pp("mid_block");
+        let mid_cfg = resnet_cfg_scaled(ch[n - 1], c.mid_block_scale_factor);
+        let mid = MidBlock {
+            resnet_in: ResnetBlock2D::new(mid_vb.pp("resnets").pp(0), ch[n - 1], mid_cfg)?,
+            attention: transformer(
+                mid_vb.pp("attentions").pp(0),
+                ch[n - 1],
+                last.attention_head_dim,
+                last.use_cross_attn.unwrap_or(1),
+            )?,
+            resnet_out: ResnetBlock2D::new(mid_vb.pp("resnets").pp(1), ch[n - 1], mid_cfg)?,
         };
-        let mid = UNetMidBlock2DCrossAttn::new(vb.pp("mid_block"), ch[n - 1], Some(temb), false, mid_cfg)?;
         let mut up = Vec::with_capacity(n);
         for i in 0..n {
             let vb = vb.pp("up_blocks").pp(i);
@@ -241,7 +257,7 @@ impl SdUnet {
             for (j, resnet) in level.resnets.iter().enumerate() {
                 xs = resnet.forward(&xs, Some(&emb))?;
                 if let Some(attn) = level.attentions.get(j) {
-                    xs = attn.forward(&xs, Some(&ctx))?;
+                    xs = attn.forward(&xs, &ctx)?;
                 }
                 skips.push(xs.clone());
             }
@@ -253,7 +269,7 @@ impl SdUnet {
                 skips.push(xs.clone());
             }
         }
-        xs = self.mid.forward(&xs, Some(&emb), Some(&ctx))?;
+        xs = self.mid.forward(&xs, &emb, &ctx)?;
         for level in &self.up {
             for (j, resnet) in level.resnets.iter().enumerate() {
                 let skip =
@@ -261,7 +277,7 @@ impl SdUnet {
                 xs = Tensor::cat(&[&xs, &skip], 1)?;
                 xs = resnet.forward(&xs, Some(&emb))?;
                 if let Some(attn) = level.attentions.get(j) {
-                    xs = attn.forward(&xs, Some(&ctx))?;
+                    xs = attn.forward(&xs, &ctx)?;
                 }
             }
             if let Some(conv) = &level.sampler {

@@ -2,8 +2,9 @@
 //!
 //! Candle's `AutoEncoderKL::encode` returns a distribution whose mean and std are private and
 //! whose log-variance is not clamped, so the encoder and decoder are assembled here from
-//! candle-transformers' public blocks ([`DownEncoderBlock2D`], [`UNetMidBlock2D`],
-//! [`UpDecoderBlock2D`]) plus candle-nn convolutions and GroupNorm. Every op of the encoder
+//! candle-transformers' public blocks ([`DownEncoderBlock2D`], [`UpDecoderBlock2D`]), our mid
+//! block (`sd/vae_mid.rs`, attention in the model's dtype) and candle-nn convolutions
+//! and GroupNorm. Every op of the encoder
 //! path has a backward in Candle (GroupNorm, conv2d, SiLU, zero padding, matmul and the
 //! composite softmax of the mid-block attention), so [`SdVae::encode_moments`] is
 //! differentiable with respect to the image, as score distillation needs.
@@ -13,13 +14,13 @@ use std::path::Path;
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{Conv2d, Conv2dConfig, GroupNorm, VarBuilder};
 use candle_transformers::models::stable_diffusion::unet_2d_blocks::{
-    DownEncoderBlock2D, DownEncoderBlock2DConfig, UNetMidBlock2D, UNetMidBlock2DConfig, UpDecoderBlock2D,
-    UpDecoderBlock2DConfig,
+    DownEncoderBlock2D, DownEncoderBlock2DConfig, UpDecoderBlock2D, UpDecoderBlock2DConfig,
 };
 
 use crate::error::{DiffusionError, Result};
 use crate::sd::files::{WeightsKind, find_weights};
 use crate::sd::vae_config::SdVaeConfig;
+use crate::sd::vae_mid::VaeMidBlock;
 use crate::weights::Weights;
 
 /// The ResNet / GroupNorm epsilon diffusers' VAE uses throughout.
@@ -32,7 +33,7 @@ pub const LOGVAR_RANGE: (f64, f64) = (-30.0, 20.0);
 struct Encoder {
     conv_in: Conv2d,
     down: Vec<DownEncoderBlock2D>,
-    mid: UNetMidBlock2D,
+    mid: VaeMidBlock,
     norm_out: GroupNorm,
     conv_out: Conv2d,
 }
@@ -40,7 +41,7 @@ struct Encoder {
 #[derive(Debug)]
 struct Decoder {
     conv_in: Conv2d,
-    mid: UNetMidBlock2D,
+    mid: VaeMidBlock,
     up: Vec<UpDecoderBlock2D>,
     norm_out: GroupNorm,
     conv_out: Conv2d,
@@ -62,16 +63,8 @@ fn conv(vb: VarBuilder<'_>, c_in: usize, c_out: usize, k: usize) -> candle_core:
     candle_nn::conv2d(c_in, c_out, k, cfg, vb)
 }
 
-fn mid_block(vb: VarBuilder<'_>, channels: usize, groups: usize) -> candle_core::Result<UNetMidBlock2D> {
-    let cfg = UNetMidBlock2DConfig {
-        num_layers: 1,
-        resnet_eps: VAE_EPS,
-        resnet_groups: Some(groups),
-        // `None`: one head over all channels, as diffusers' VAE (attention_head_dim = channels).
-        attn_num_head_channels: None,
-        output_scale_factor: 1.0,
-    };
-    UNetMidBlock2D::new(vb, channels, None, cfg)
+fn mid_block(vb: VarBuilder<'_>, channels: usize, groups: usize) -> candle_core::Result<VaeMidBlock> {
+    VaeMidBlock::new(vb, channels, groups, VAE_EPS)
 }
 
 impl SdVae {
@@ -185,7 +178,7 @@ impl SdVae {
         for block in &e.down {
             xs = block.forward(&xs)?;
         }
-        let xs = e.mid.forward(&xs, None)?;
+        let xs = e.mid.forward(&xs)?;
         let xs = e.conv_out.forward(&candle_nn::ops::silu(&e.norm_out.forward(&xs)?)?)?;
         Ok(match &self.quant_conv {
             Some(q) => q.forward(&xs)?,
@@ -230,7 +223,7 @@ impl SdVae {
             xs = p.forward(&xs)?;
         }
         let d = &self.decoder;
-        let mut xs = d.mid.forward(&d.conv_in.forward(&xs)?, None)?;
+        let mut xs = d.mid.forward(&d.conv_in.forward(&xs)?)?;
         for block in &d.up {
             xs = block.forward(&xs)?;
         }
