@@ -5,10 +5,13 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use artic3d_core::checkpoint::{Checkpoint, CheckpointStore};
-use artic3d_core::{CoreError, Hooks, ImageSet, Prior, PriorReport, Progress, ReconstructConfig, Reconstruction};
-use artic3d_diffusion::{DinoExtractor, DinoVariant, ExtractMode, Guided};
+use artic3d_core::{
+    CoreError, Enhancement, FeatureMap, FeatureSource, Hooks, ImageSet, InputSources, PreparedInputs, Prior,
+    PriorReport, Progress, ReconstructConfig, Reconstruction, SkeletonSource,
+};
+use artic3d_diffusion::{Dass, DinoExtractor, DinoVariant, ExtractMode, Guided, NoiseSchedule};
 use artic3d_skeleton::Skeleton;
-use artic3d_skeleton::discover::{Discovery, DiscoveryConfig};
+use artic3d_skeleton::discover::DiscoveryConfig;
 use candle_core::Device;
 
 use crate::error::{Error, Result, io_err};
@@ -58,11 +61,16 @@ pub struct OptimizerBuilder {
     enhanced_photos: Option<PathBuf>,
 }
 
-/// A configured reconstruction, ready to [`Optimizer::run`].
+/// A configured reconstruction, ready to [`Optimizer::run`]: the photos and every source
+/// read and validated, the networks loaded; nothing slow has run yet.
 pub struct Optimizer {
-    inputs: ImageSet,
-    skeleton: Skeleton,
-    discovery: Option<Discovery>,
+    photos: ImageSet,
+    feature_maps: Option<Vec<FeatureMap>>,
+    dino: Option<DinoExtractor>,
+    enhance: bool,
+    enhanced_photos: Option<ImageSet>,
+    skeleton: Option<Skeleton>,
+    reference: Option<String>,
     discovery_config: DiscoveryConfig,
     config: ReconstructConfig,
     seed: u64,
@@ -70,8 +78,10 @@ pub struct Optimizer {
     progress: Option<ProgressFn>,
     cancel: Option<Arc<AtomicBool>>,
     prior: Option<PriorModels>,
+    low_memory: bool,
     notes: Vec<String>,
     resume: bool,
+    prepared: Option<PreparedInputs>,
 }
 
 impl Optimizer {
@@ -85,19 +95,14 @@ impl Optimizer {
         &self.config
     }
 
-    /// The skeleton in use.
-    pub fn skeleton(&self) -> &Skeleton {
-        &self.skeleton
+    /// The photos as read (before features, estimated masks and enhancement).
+    pub fn photos(&self) -> &ImageSet {
+        &self.photos
     }
 
-    /// The skeleton discovery, when no skeleton was given.
-    pub fn discovery(&self) -> Option<&Discovery> {
-        self.discovery.as_ref()
-    }
-
-    /// The loaded images.
-    pub fn inputs(&self) -> &ImageSet {
-        &self.inputs
+    /// What the stages run on, once [`Optimizer::prepare`] (or a run) has made it.
+    pub fn prepared(&self) -> Option<&PreparedInputs> {
+        self.prepared.as_ref()
     }
 
     /// The seed.
@@ -105,30 +110,93 @@ impl Optimizer {
         self.seed
     }
 
-    /// The settings of skeleton discovery (used when the skeleton was discovered).
+    /// The settings of skeleton discovery (used when the skeleton is discovered).
     pub fn discovery_config(&self) -> &DiscoveryConfig {
         &self.discovery_config
     }
 
     /// Everything needed to repeat this run (`run.toml`): the seed, the configuration and,
-    /// when the skeleton was discovered, the discovery settings and the reference image.
+    /// when the skeleton was discovered ([`Optimizer::prepare`]), the discovery settings and
+    /// the reference image.
     pub fn run_file(&self) -> RunFile {
         let mut file = RunFile::new(self.config.clone(), self.seed);
-        if let Some(d) = &self.discovery {
-            file.reference = self.inputs.images().get(d.reference).map(|i| i.name.clone());
+        if let Some(p) = &self.prepared
+            && let Some(d) = &p.discovery
+        {
+            file.reference = p.inputs.images().get(d.reference).map(|i| i.name.clone());
             file.discovery = Some(self.discovery_config.clone());
         }
         file
     }
 
-    /// What the run folder records besides the reconstruction.
-    pub fn setup(&self) -> RunSetup<'_> {
-        RunSetup {
-            file: self.run_file(),
-            skeleton: &self.skeleton,
-            discovery: self.discovery.as_ref(),
-            prior: self.prior_report(),
+    /// The input pipeline ([`artic3d_core::prepare_inputs`]): features, masks by
+    /// co-segmentation, enhancement, the skeleton. Runs once (later calls return the same
+    /// result), with the builder's progress and cancel hooks: progress reaches them per photo
+    /// of the feature extraction and per score step of the enhancement, and a cancel stops
+    /// it within one score step with nothing kept. [`Optimizer::run`] calls it first.
+    ///
+    /// # Errors
+    /// Model and tensor errors, a skeleton that cannot be discovered, cancellation.
+    pub fn prepare(&mut self) -> Result<&PreparedInputs> {
+        if self.prepared.is_none() {
+            let prepared = self.prepare_inputs()?;
+            if let Some(p) = &mut self.prior {
+                p.report.enhanced = prepared.enhanced;
+                p.report.enhance_seconds = prepared.enhance_seconds;
+                if self.low_memory && prepared.enhanced {
+                    p.release();
+                }
+            }
+            self.notes.extend(prepared.notes.iter().cloned());
+            self.prepared = Some(prepared);
         }
+        Ok(self.prepared.as_ref().expect("prepared above"))
+    }
+
+    fn prepare_inputs(&self) -> Result<PreparedInputs> {
+        let progress = self.progress.clone();
+        let cb = move |p: &Progress<'_>| {
+            if let Some(f) = &progress {
+                f(p);
+            }
+        };
+        let hooks = Hooks { progress: Some(&cb), cancel: self.cancel.as_deref(), checkpoint: None, resume: None };
+        let features = || match (&self.feature_maps, &self.dino) {
+            (Some(maps), _) => FeatureSource::Maps(maps.clone()),
+            (None, Some(dino)) => FeatureSource::Extractor { dino, mode: ExtractMode::Standard },
+            (None, None) => FeatureSource::None,
+        };
+        let skeleton = || match &self.skeleton {
+            Some(s) => SkeletonSource::Given(s.clone()),
+            None => SkeletonSource::Discover { reference: self.reference.as_deref(), config: &self.discovery_config },
+        };
+        let prepare = |enhancement: Enhancement<'_>| {
+            let sources = InputSources { features: features(), enhancement, skeleton: skeleton() };
+            artic3d_core::prepare_inputs(self.photos.clone(), sources, &self.config, self.seed, &self.device, hooks)
+        };
+        Ok(match (&self.prior, &self.enhanced_photos) {
+            (Some(_), Some(photos)) if self.enhance => prepare(Enhancement::Photos(photos.clone()))?,
+            (Some(p), None) if self.enhance => p.with_nets(&self.device, |unet, vae| {
+                let cfg = &self.config.enhance;
+                let guided = Guided::new(unet, p.uncond.clone(), p.cond_full.clone(), cfg.guidance)?;
+                let schedule = NoiseSchedule::stable_diffusion();
+                let dass = Dass { codec: vae, score: &guided, schedule: &schedule };
+                Ok(prepare(Enhancement::Dass(&dass))?)
+            })?,
+            _ => prepare(Enhancement::None)?,
+        })
+    }
+
+    /// What the run folder records besides the reconstruction; `None` until
+    /// [`Optimizer::prepare`] has run (the skeleton may be discovered there).
+    pub fn setup(&self) -> Option<RunSetup<'_>> {
+        let prepared = self.prepared.as_ref()?;
+        Some(RunSetup {
+            file: self.run_file(),
+            skeleton: &prepared.skeleton,
+            discovery: prepared.discovery.as_ref(),
+            prior: self.prior_report(),
+        })
     }
 
     /// The diffusion prior of the run so far: mode, class, whether the photos were
@@ -143,11 +211,11 @@ impl Optimizer {
         r
     }
 
-    /// Runs every stage.
+    /// Prepares the inputs ([`Optimizer::prepare`]) and runs every stage.
     ///
     /// # Errors
     /// Tensor errors, a non-finite loss, or cancellation.
-    pub fn run(&self) -> Result<Reconstruction> {
+    pub fn run(&mut self) -> Result<Reconstruction> {
         self.run_with(None, None)
     }
 
@@ -158,10 +226,12 @@ impl Optimizer {
     /// # Errors
     /// As [`Optimizer::run`], a checkpoint of another run, and the hook's errors.
     pub fn run_with(
-        &self,
+        &mut self,
         checkpoint: Option<&CheckpointStore<'_>>,
         resume: Option<&Checkpoint>,
     ) -> Result<Reconstruction> {
+        self.prepare()?;
+        let prepared = self.prepared.as_ref().expect("prepared above");
         let progress = self.progress.clone();
         let cb = move |p: &Progress<'_>| {
             if let Some(f) = &progress {
@@ -171,8 +241,8 @@ impl Optimizer {
         let hooks = Hooks { progress: Some(&cb), cancel: self.cancel.as_deref(), checkpoint, resume };
         let Some(p) = &self.prior else {
             return Ok(artic3d_core::reconstruct(
-                &self.inputs,
-                &self.skeleton,
+                &prepared.inputs,
+                &prepared.skeleton,
                 &self.config,
                 self.seed,
                 &self.device,
@@ -183,8 +253,8 @@ impl Optimizer {
             let guided = Guided::new(unet, p.uncond.clone(), p.cond_instance.clone(), self.config.prior.guidance)?;
             let prior = Prior::new(p.mode, vae, &guided, self.config.prior.clone(), self.seed);
             Ok(artic3d_core::reconstruct_with_prior(
-                &self.inputs,
-                &self.skeleton,
+                &prepared.inputs,
+                &prepared.skeleton,
                 &self.config,
                 self.seed,
                 &self.device,
@@ -210,7 +280,7 @@ impl Optimizer {
     ///
     /// # Errors
     /// As [`Optimizer::run`], and I/O errors.
-    pub fn run_to(&self, out: impl AsRef<Path>) -> Result<RunReport> {
+    pub fn run_to(&mut self, out: impl AsRef<Path>) -> Result<RunReport> {
         let start = std::time::Instant::now();
         let out = out.as_ref();
         let path = out.join(CHECKPOINT_FILE);
@@ -224,10 +294,12 @@ impl Optimizer {
             }
             false => None,
         };
+        // Prepared before the folder exists: a failed or cancelled preparation writes nothing.
+        let prepared = self.prepare()?;
         std::fs::create_dir_all(out).map_err(io_err(out))?;
-        if self.prior.as_ref().is_some_and(|p| p.report.enhanced) {
+        if prepared.enhanced {
             // Kept so that a resumed run reads them instead of enhancing again.
-            crate::run_folder::write_photos(&out.join(crate::run_folder::ENHANCED_DIR), &self.inputs)?;
+            crate::run_folder::write_photos(&out.join(crate::run_folder::ENHANCED_DIR), &prepared.inputs)?;
         }
         let store = |ck: &Checkpoint| -> artic3d_core::Result<()> {
             Ok(artic3d_render::image_io::write_atomic(&path, &ck.to_bytes()?)?)
@@ -238,7 +310,8 @@ impl Optimizer {
             }
             e => e,
         })?;
-        let report = crate::run_folder::write(out, &self.setup(), &rec, start.elapsed().as_secs_f64())?;
+        let setup = self.setup().expect("run_with prepares the inputs");
+        let report = crate::run_folder::write(out, &setup, &rec, start.elapsed().as_secs_f64())?;
         // The run folder is complete: the checkpoint has nothing left to resume.
         std::fs::remove_file(&path).map_err(io_err(&path))?;
         Ok(report)
@@ -394,13 +467,15 @@ impl OptimizerBuilder {
         self
     }
 
-    /// Loads the inputs and validates everything.
+    /// Reads the photos, masks, features, skeleton and enhanced photos, loads the networks
+    /// and validates everything; the slow steps (features, enhancement, discovery) run in
+    /// [`Optimizer::prepare`].
     ///
     /// # Errors
-    /// Missing images or masks; unreadable files; an invalid configuration; a skeleton that
-    /// cannot be read or discovered.
+    /// Missing images or masks; unreadable files; an invalid configuration; a skeleton file
+    /// that cannot be read; weights that are missing or of the wrong shape.
     pub fn build(self) -> Result<Optimizer> {
-        let inputs = match (self.inputs, &self.images) {
+        let photos = match (self.inputs, &self.images) {
             (Some(i), _) => i,
             (None, Some(dir)) => ImageSet::read_with(dir, self.masks.as_deref())?,
             (None, None) => return Err(Error::NoImages),
@@ -409,113 +484,64 @@ impl OptimizerBuilder {
         config.validate()?;
         let device = self.device.unwrap_or(Device::Cpu);
         let mut notes = Vec::new();
-        let mut prior = PriorModels::open(
+        let prior = PriorModels::open(
             self.prior,
             self.stable_diffusion.as_deref(),
             self.class_name.as_deref(),
             &device,
             &mut notes,
         )?;
-        let mut dino_extractor: Option<DinoExtractor> = None;
-        let inputs = match (&self.features, &self.dino) {
-            (Some(dir), _) => {
-                let maps = artic3d_core::read_feature_dir(dir, &inputs.names())?;
-                inputs.with_features(maps)?
-            }
+        let (feature_maps, dino) = match (&self.features, &self.dino) {
+            (Some(dir), _) => (Some(artic3d_core::read_feature_dir(dir, &photos.names())?), None),
             (None, Some((path, variant))) => {
-                let dino = dino_extractor.insert(DinoExtractor::load(path, &device)?);
+                let dino = DinoExtractor::load(path, &device)?;
                 let got = dino.model().config().variant;
                 if variant.is_some_and(|v| v != got) {
                     return Err(Error::DinoVariant { path: path.clone(), expected: variant.unwrap_or(got), got });
                 }
-                let maps = artic3d_core::extract_features(&inputs, dino, ExtractMode::Standard, &|_, _| {})?;
-                inputs.with_features(maps)?
+                (None, Some(dino))
             }
-            (None, None) => inputs,
+            (None, None) => (None, None),
         };
-        let user_masks = inputs.has_masks();
-        let inputs = if inputs.has_masks() {
-            inputs
-        } else if inputs.features().is_some() {
-            let masks = artic3d_core::estimate_masks(&inputs, &config.semantics)?;
-            inputs.with_masks(masks)?
-        } else {
+        if let Some(maps) = &feature_maps {
+            // Checked here (size, count) rather than when the stages start.
+            photos.clone().with_features(maps.clone())?;
+        }
+        if !photos.has_masks() && feature_maps.is_none() && dino.is_none() {
             return Err(Error::NoMasks { images: self.images.clone().unwrap_or_default() });
-        };
-        // Enhancement (spec §2.5): the rough masks guide it; everything after reads the
-        // enhanced photos — features computed here again, masks estimated again from them.
-        let inputs = match prior.as_mut() {
-            Some(p) if self.enhance.unwrap_or(true) => {
-                let enhanced = match &self.enhanced_photos {
-                    Some(dir) => {
-                        let e = crate::run_folder::read_photos(dir, &inputs)?;
-                        p.report.enhanced = true;
-                        notes.push(format!("enhanced photos read from {}", dir.display()));
-                        e
-                    }
-                    None => p.enhance(&inputs, &config.enhance, self.seed, &device)?,
-                };
-                let enhanced = match (&dino_extractor, inputs.features()) {
-                    (Some(dino), _) => {
-                        // The extractor loaded for the photos describes the enhanced ones too.
-                        let maps = artic3d_core::extract_features(&enhanced, dino, ExtractMode::Standard, &|_, _| {})?;
-                        let e = enhanced.with_features(maps)?;
-                        if user_masks {
-                            e
-                        } else {
-                            let masks = artic3d_core::estimate_masks(&e, &config.semantics)?;
-                            e.with_masks(masks)?
-                        }
-                    }
-                    (None, Some(maps)) => {
-                        notes.push("the given features describe the photos before enhancement".into());
-                        enhanced.with_features(maps.to_vec())?
-                    }
-                    (None, None) => enhanced,
-                };
-                if self.low_memory {
-                    p.release();
-                }
-                enhanced
+        }
+        let enhance = self.enhance.unwrap_or(true);
+        let enhanced_photos = match (&self.enhanced_photos, &prior) {
+            (Some(dir), Some(_)) if enhance => {
+                notes.push(format!("enhanced photos read from {}", dir.display()));
+                Some(crate::run_folder::read_photos(dir, &photos)?)
             }
-            _ => inputs,
+            _ => None,
         };
-        let mut discovery = None;
-        let discovery_config = self.discovery_config.unwrap_or_default();
         let skeleton = match (self.skeleton, &self.skeleton_file) {
-            (Some(s), _) => s,
-            (None, Some(p)) => Skeleton::from_json_file(p)?,
-            (None, None) => {
-                // Discovery from the masks. Its azimuth ramp is dropped: without part
-                // clusters it cannot tell left from right, and the optimiser's own pose
-                // search is stronger.
-                let d = artic3d_core::discovery::discover_inputs(
-                    &inputs,
-                    self.reference.as_deref(),
-                    config.crop_margin,
-                    &discovery_config,
-                    None,
-                )?;
-                let mut s = d.skeleton.clone();
-                s.azimuth.clear();
-                s.image_names = None;
-                discovery = Some(d);
-                s
-            }
+            (Some(s), _) => Some(s),
+            (None, Some(p)) => Some(Skeleton::from_json_file(p)?),
+            (None, None) => None,
         };
         Ok(Optimizer {
-            inputs,
+            photos,
+            feature_maps,
+            dino,
+            enhance,
+            enhanced_photos,
             skeleton,
-            discovery,
-            discovery_config,
+            reference: self.reference,
+            discovery_config: self.discovery_config.unwrap_or_default(),
             config,
             seed: self.seed,
             device,
             progress: self.progress,
             cancel: self.cancel,
             prior,
+            low_memory: self.low_memory,
             notes,
             resume: self.resume,
+            prepared: None,
         })
     }
 }

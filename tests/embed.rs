@@ -20,7 +20,7 @@ fn a_downstream_crate_reconstructs_into_a_run_folder() {
         .config(run_file.config)
         .seed(3)
         .build()
-        .and_then(|opt| opt.run_to(dir.join("run")))
+        .and_then(|mut opt| opt.run_to(dir.join("run")))
         .unwrap();
 
     let run = dir.join("run");

@@ -38,6 +38,9 @@ pub enum DiffusionError {
     /// An input (image batch, token ids) does not fit the model.
     #[error("invalid input: {0}")]
     Input(String),
+    /// The caller asked a long computation to stop (an enhancement between score steps).
+    #[error("cancelled")]
+    Cancelled,
 }
 
 /// The crate's result type.

@@ -87,7 +87,7 @@ pub use dino::model::{DinoModel, DinoOutput};
 pub use dino::names::DinoNaming;
 pub use dino::preprocess::{IMAGENET_MEAN, IMAGENET_STD, dino_pixel_values};
 pub use error::{DiffusionError, Result};
-pub use prior::dass::{Dass, DassTarget, ScoreSteps, update_latents};
+pub use prior::dass::{Dass, DassTarget, ScoreSteps, update_latents, update_latents_checked};
 pub use prior::noise::NoiseSource;
 pub use prior::schedule::NoiseSchedule;
 pub use prior::score::{ConditionalDenoiser, Guided, LatentCodec, ScoreModel};

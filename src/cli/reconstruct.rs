@@ -161,7 +161,7 @@ pub fn run(a: ReconstructArgs) -> anyhow::Result<()> {
     if let Some(c) = &a.class {
         builder = builder.class_name(c.clone());
     }
-    let opt = builder
+    let mut opt = builder
         .progress(move |p| {
             if quiet {
                 return;
@@ -182,10 +182,26 @@ pub fn run(a: ReconstructArgs) -> anyhow::Result<()> {
             }
             if let Some((_, b)) = g.as_ref() {
                 b.set_position(p.iter as u64);
-                b.set_message(format!("loss {:.5}", p.loss));
+                match p.loss {
+                    Some(loss) => b.set_message(format!("loss {loss:.5}")),
+                    None => b.set_message(""),
+                }
             }
         })
         .build()?;
+    let prepared =
+        opt.prepare().map(|p| p.discovery.as_ref().map(|d| (p.inputs[d.reference].name.clone(), d.skeleton.clone())));
+    let discovered = match prepared {
+        Ok(d) => d,
+        Err(e) => {
+            if let Ok(mut g) = bar.lock()
+                && let Some((_, b)) = g.take()
+            {
+                b.finish();
+            }
+            return Err(e.into());
+        }
+    };
     let prior = opt.prior_report();
     for n in &prior.notes {
         eprintln!("note: {n}");
@@ -197,14 +213,13 @@ pub fn run(a: ReconstructArgs) -> anyhow::Result<()> {
             false => println!("prior: {} (\"{class}\"); photos not enhanced", prior.mode),
         }
     }
-    if let Some(d) = opt.discovery()
+    if let Some((reference, skeleton)) = discovered
         && !quiet
     {
         println!(
-            "discovered a skeleton from {}: {} joints, {} symmetric bone pairs",
-            opt.inputs()[d.reference].name,
-            d.skeleton.num_joints(),
-            d.skeleton.symmetric_bone_pairs().len()
+            "discovered a skeleton from {reference}: {} joints, {} symmetric bone pairs",
+            skeleton.num_joints(),
+            skeleton.symmetric_bone_pairs().len()
         );
     }
     let checkpoint = a.out.join(artic3d::run_folder::CHECKPOINT_FILE);

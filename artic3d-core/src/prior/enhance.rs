@@ -11,7 +11,7 @@ use artic3d_diffusion::{Dass, NoiseSource};
 use candle_core::{Device, Tensor};
 
 use crate::data::{Crop, ImageSet, InputImage};
-use crate::error::Result;
+use crate::error::{CoreError, Result};
 use crate::prior::config::EnhanceConfig;
 
 /// Bilinear sample of a row-major `[size², 3]` image at continuous pixel `(x, y)` (centres
@@ -72,16 +72,46 @@ pub fn enhance_images(
     device: &Device,
     mut progress: impl FnMut(usize, &str),
 ) -> Result<ImageSet> {
+    let mut photo = 0;
+    let mut steps = 0;
+    let per_photo = cfg.steps.steps.max(1);
+    let names: Vec<String> = inputs.names();
+    enhance_images_with(inputs, dass, cfg, seed, device, &mut || {
+        if steps % per_photo == 0 && photo < names.len() {
+            progress(photo, &names[photo]);
+            photo += 1;
+        }
+        steps += 1;
+        true
+    })
+}
+
+/// [`enhance_images`] asking `go_on` before every score step of every photo; when it answers
+/// `false` the enhancement stops with [`CoreError::Cancelled`] and nothing is returned.
+///
+/// # Errors
+/// As [`enhance_images`]; [`CoreError::Cancelled`].
+pub fn enhance_images_with(
+    inputs: &ImageSet,
+    dass: &Dass<'_>,
+    cfg: &EnhanceConfig,
+    seed: u64,
+    device: &Device,
+    go_on: &mut dyn FnMut() -> bool,
+) -> Result<ImageSet> {
     inputs.require_masks()?;
     let size = cfg.resolution;
     let mut out = Vec::with_capacity(inputs.len());
     for (i, img) in inputs.iter().enumerate() {
-        progress(i, &img.name);
         let crop = img.crop(cfg.crop_margin);
         let x = to_nchw(&img.resample_rgb(&crop, size), size, 3, device)?;
         let m = to_nchw(&img.resample_mask(&crop, size), size, 1, device)?;
         let mut noise = NoiseSource::new(seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-        let y = dass.enhance(&x, &m, cfg.background_noise, &cfg.steps, &mut noise)?;
+        let y =
+            dass.enhance_checked(&x, &m, cfg.background_noise, &cfg.steps, &mut noise, go_on).map_err(|e| match e {
+                artic3d_diffusion::DiffusionError::Cancelled => CoreError::Cancelled,
+                e => e.into(),
+            })?;
         let y: Vec<f32> = y.permute((0, 2, 3, 1))?.flatten_all()?.to_vec1()?;
         let mut e = img.clone();
         paste(&mut e, &crop, &y, size);

@@ -15,8 +15,9 @@ pub struct Progress<'a> {
     pub iter: usize,
     /// Iterations of the stage.
     pub iters: usize,
-    /// Weighted total loss of the iteration.
-    pub loss: f64,
+    /// Weighted total loss of the iteration; `None` for the input pipeline's steps, which
+    /// minimise nothing (feature extraction, enhancement).
+    pub loss: Option<f64>,
 }
 
 /// Optional progress and cancellation hooks.

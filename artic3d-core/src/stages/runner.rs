@@ -166,7 +166,7 @@ pub fn run_stage(
         }
         report.iters = j + 1;
         if let Some(p) = ctx.hooks.progress {
-            p(&Progress { stage: &report.name, iter: j + 1, iters: stage.iters, loss: total_value });
+            p(&Progress { stage: &report.name, iter: j + 1, iters: stage.iters, loss: Some(total_value) });
         }
     }
     report.seconds = start.elapsed().as_secs_f64();

@@ -78,8 +78,28 @@ pub fn update_latents(
     s: &ScoreSteps,
     noise: &mut NoiseSource,
 ) -> Result<Tensor> {
+    update_latents_checked(score, schedule, z, s, noise, &mut || true)
+}
+
+/// [`update_latents`] asking `go_on` before each score step; when it answers `false` the loop
+/// stops with [`DiffusionError::Cancelled`] (a long enhancement is cancellable within one
+/// denoiser call).
+///
+/// # Errors
+/// As [`update_latents`]; [`DiffusionError::Cancelled`].
+pub fn update_latents_checked(
+    score: &dyn ScoreModel,
+    schedule: &NoiseSchedule,
+    z: &Tensor,
+    s: &ScoreSteps,
+    noise: &mut NoiseSource,
+    go_on: &mut dyn FnMut() -> bool,
+) -> Result<Tensor> {
     let mut z = z.detach();
     for _ in 0..s.steps {
+        if !go_on() {
+            return Err(DiffusionError::Cancelled);
+        }
         let g = residual(score, schedule, &z, s, noise)?;
         z = (z - (g * s.step_size)?)?;
     }
@@ -113,9 +133,23 @@ impl Dass<'_> {
     /// # Errors
     /// [`DiffusionError::Input`] for a size the codec does not divide; tensor and model errors.
     pub fn target(&self, x: &Tensor, s: &ScoreSteps, noise: &mut NoiseSource) -> Result<DassTarget> {
+        self.target_checked(x, s, noise, &mut || true)
+    }
+
+    /// [`Dass::target`] asking `go_on` before each score step ([`update_latents_checked`]).
+    ///
+    /// # Errors
+    /// As [`Dass::target`]; [`DiffusionError::Cancelled`].
+    pub fn target_checked(
+        &self,
+        x: &Tensor,
+        s: &ScoreSteps,
+        noise: &mut NoiseSource,
+        go_on: &mut dyn FnMut() -> bool,
+    ) -> Result<DassTarget> {
         check_images(x, self.codec.downscale())?;
         let latent = self.codec.encode(&x.detach(), noise)?.detach();
-        let updated = update_latents(self.score, self.schedule, &latent, s, noise)?;
+        let updated = update_latents_checked(self.score, self.schedule, &latent, s, noise, go_on)?;
         let image = self.codec.decode(&updated)?.clamp(0.0, 1.0)?.detach();
         Ok(DassTarget { image, latent, updated })
     }
@@ -151,6 +185,22 @@ impl Dass<'_> {
         s: &ScoreSteps,
         noise: &mut NoiseSource,
     ) -> Result<Tensor> {
+        self.enhance_checked(x, mask, background_noise, s, noise, &mut || true)
+    }
+
+    /// [`Dass::enhance`] asking `go_on` before each score step ([`update_latents_checked`]).
+    ///
+    /// # Errors
+    /// As [`Dass::enhance`]; [`DiffusionError::Cancelled`].
+    pub fn enhance_checked(
+        &self,
+        x: &Tensor,
+        mask: &Tensor,
+        background_noise: f64,
+        s: &ScoreSteps,
+        noise: &mut NoiseSource,
+        go_on: &mut dyn FnMut() -> bool,
+    ) -> Result<Tensor> {
         let (b, _, h, w) = x.dims4()?;
         if mask.dims() != [b, 1, h, w] {
             return Err(DiffusionError::Input(format!("mask {:?} for images {:?}", mask.dims(), x.dims())));
@@ -158,7 +208,7 @@ impl Dass<'_> {
         let n = noise.normal_like(x)?;
         let bg = mask.affine(-1.0, 1.0)?.broadcast_as(x.shape())?;
         let noisy = (x + (n * background_noise)?.mul(&bg)?)?.clamp(0.0, 1.0)?;
-        Ok(self.target(&noisy, s, noise)?.image)
+        Ok(self.target_checked(&noisy, s, noise, go_on)?.image)
     }
 }
 
