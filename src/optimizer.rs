@@ -6,7 +6,7 @@ use std::sync::atomic::AtomicBool;
 
 use artic3d_core::checkpoint::{Checkpoint, CheckpointStore};
 use artic3d_core::{
-    CoreError, Enhancement, FeatureMap, FeatureSource, Hooks, ImageSet, InputSources, PreparedInputs, Prior,
+    CoreError, DinoView, Enhancement, FeatureMap, FeatureSource, Hooks, ImageSet, InputSources, PreparedInputs, Prior,
     PriorReport, Progress, ReconstructConfig, Reconstruction, SkeletonSource,
 };
 use artic3d_diffusion::{Dass, DinoExtractor, DinoVariant, ExtractMode, Guided, NoiseSchedule};
@@ -42,6 +42,7 @@ pub struct OptimizerBuilder {
     masks: Option<PathBuf>,
     features: Option<PathBuf>,
     dino: Option<(PathBuf, Option<DinoVariant>)>,
+    dino_mode: Option<ExtractMode>,
     inputs: Option<ImageSet>,
     skeleton: Option<Skeleton>,
     skeleton_file: Option<PathBuf>,
@@ -67,6 +68,7 @@ pub struct Optimizer {
     photos: ImageSet,
     feature_maps: Option<Vec<FeatureMap>>,
     dino: Option<DinoExtractor>,
+    dino_mode: ExtractMode,
     enhance: bool,
     enhanced_photos: Option<ImageSet>,
     skeleton: Option<Skeleton>,
@@ -163,7 +165,11 @@ impl Optimizer {
         let hooks = Hooks { progress: Some(&cb), cancel: self.cancel.as_deref(), checkpoint: None, resume: None };
         let features = || match (&self.feature_maps, &self.dino) {
             (Some(maps), _) => FeatureSource::Maps(maps.clone()),
-            (None, Some(dino)) => FeatureSource::Extractor { dino, mode: ExtractMode::Standard },
+            (None, Some(dino)) => FeatureSource::Extractor {
+                dino,
+                mode: self.dino_mode,
+                view: DinoView::Crop { margin: artic3d_core::FEATURE_CROP_MARGIN },
+            },
             (None, None) => FeatureSource::None,
         };
         let skeleton = || match &self.skeleton {
@@ -350,6 +356,15 @@ impl OptimizerBuilder {
         self
     }
 
+    /// DINO's resolution mode ([`ExtractMode::Standard`]: 512², 64×64 cells for ViT-S/8; or
+    /// the four-quadrant [`ExtractMode::HighRes`]), run on the square crop around each animal
+    /// (its mask's box, or the salient cells' box without a mask, ×
+    /// [`artic3d_core::FEATURE_CROP_MARGIN`]).
+    pub fn dino_mode(mut self, mode: ExtractMode) -> Self {
+        self.dino_mode = Some(mode);
+        self
+    }
+
     /// Images already in memory (instead of [`OptimizerBuilder::images`]).
     pub fn inputs(mut self, inputs: ImageSet) -> Self {
         self.inputs = Some(inputs);
@@ -527,6 +542,7 @@ impl OptimizerBuilder {
             photos,
             feature_maps,
             dino,
+            dino_mode: self.dino_mode.unwrap_or(ExtractMode::Standard),
             enhance,
             enhanced_photos,
             skeleton,

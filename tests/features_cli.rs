@@ -106,7 +106,7 @@ fn bad_feature_sources_get_clear_errors() {
     // A feature folder missing an image, then one with a wrong tensor name.
     let feat = dir.join("feat");
     std::fs::create_dir_all(&feat).unwrap();
-    let map = artic3d_core::FeatureMap { dim: 2, h: 4, w: 4, features: vec![0.5; 32], saliency: None };
+    let map = artic3d_core::FeatureMap { dim: 2, h: 4, w: 4, features: vec![0.5; 32], saliency: None, bbox: None };
     std::fs::write(feat.join("0000.safetensors"), map.to_bytes().unwrap()).unwrap();
     let f = feat.to_str().unwrap();
     let out = reconstruct(&dir, &["--features", f, "--masks", m]);

@@ -15,6 +15,7 @@ use crate::config::ReconstructConfig;
 use crate::data::{FeatureMap, ImageSet};
 use crate::error::{CoreError, Result};
 use crate::prior::enhance::enhance_images_with;
+use crate::semantics::dino::DinoView;
 use crate::stages::{Hooks, Progress};
 
 /// The progress stage name of the feature extraction (one step a photo).
@@ -35,6 +36,8 @@ pub enum FeatureSource<'a> {
         dino: &'a DinoExtractor,
         /// Its resolution mode.
         mode: ExtractMode,
+        /// What of each photo it sees (the crop around the animal, as the reference).
+        view: DinoView,
     },
 }
 
@@ -117,8 +120,8 @@ pub fn prepare_inputs(
     let inputs = match &features {
         FeatureSource::None => photos,
         FeatureSource::Maps(maps) => photos.with_features(maps.clone())?,
-        FeatureSource::Extractor { dino, mode } => {
-            let maps = extract(&photos, dino, *mode, &hooks)?;
+        FeatureSource::Extractor { dino, mode, view } => {
+            let maps = extract(&photos, dino, *mode, *view, &hooks)?;
             photos.with_features(maps)?
         }
     };
@@ -205,8 +208,8 @@ fn redescribe(
             let maps = before.features().map(<[FeatureMap]>::to_vec).unwrap_or_default();
             enhanced.with_features(maps)
         }
-        FeatureSource::Extractor { dino, mode } => {
-            let maps = extract(&enhanced, dino, *mode, hooks)?;
+        FeatureSource::Extractor { dino, mode, view } => {
+            let maps = extract(&enhanced, dino, *mode, *view, hooks)?;
             let e = enhanced.with_features(maps)?;
             match user_masks {
                 true => Ok(e),
@@ -231,14 +234,20 @@ fn report(hooks: &Hooks<'_>, stage: &str, iter: usize, iters: usize) {
 }
 
 /// DINO features of every photo, one progress step a photo, cancellable between photos.
-fn extract(photos: &ImageSet, dino: &DinoExtractor, mode: ExtractMode, hooks: &Hooks<'_>) -> Result<Vec<FeatureMap>> {
+fn extract(
+    photos: &ImageSet,
+    dino: &DinoExtractor,
+    mode: ExtractMode,
+    view: DinoView,
+    hooks: &Hooks<'_>,
+) -> Result<Vec<FeatureMap>> {
     let n = photos.len();
     let mut maps = Vec::with_capacity(n);
     for (i, img) in photos.iter().enumerate() {
         if cancelled(hooks) {
             return Err(CoreError::Cancelled);
         }
-        maps.push(crate::semantics::dino::extract_feature_map(img, dino, mode)?);
+        maps.push(crate::semantics::dino::extract_feature_map_in(img, dino, mode, view)?);
         report(hooks, FEATURES_STAGE, i + 1, n);
     }
     Ok(maps)

@@ -32,9 +32,9 @@ mod twins;
 
 pub use config::{AzimuthSearch, Loss, LossWeights, ReconstructConfig, SigmaDecay, StageConfig, Variable};
 pub use data::{
-    Crop, FEATURES_TENSOR, FeatureMap, IMAGE_EXTENSIONS, ImageSet, InputImage, MASK_THRESHOLD, MAX_GRID_SIDE,
-    MIN_IMAGE_SIDE, Observations, SALIENCY_TENSOR, downsample_mask, feature_path, find_named, list_images,
-    mask_box_crop, read_feature_dir, read_mask, resample, sample_nearest,
+    BOX_TENSOR, Crop, FEATURES_TENSOR, FeatureMap, IMAGE_EXTENSIONS, ImageSet, InputImage, MASK_THRESHOLD,
+    MAX_GRID_SIDE, MIN_IMAGE_SIDE, Observations, SALIENCY_TENSOR, downsample_mask, feature_path, find_named,
+    list_images, mask_box_crop, read_feature_dir, read_mask, resample, sample_nearest,
 };
 pub use error::{CoreError, Result};
 pub use euler::euler_to_matrix;
@@ -50,7 +50,9 @@ pub use prior::views::RandomViews;
 pub use reconstruct::{Reconstruction, reconstruct, reconstruct_with_prior};
 pub use rendering::{render_masks, render_masks_with, render_part_labels};
 pub use semantics::config::SemanticsConfig;
-pub use semantics::dino::{extract_feature_map, extract_features};
+pub use semantics::dino::{
+    DinoView, FEATURE_CROP_MARGIN, SALIENT, extract_feature_map, extract_feature_map_in, extract_features,
+};
 pub use semantics::grid::pixel_clusters;
 pub use semantics::masks::estimate_masks;
 pub use semantics::overlay::cluster_overlay;

@@ -10,6 +10,12 @@ use artic3d_testkit::fox_dev_set;
 
 /// The first `n` images of a dev set with stand-in features (masks as given, or none).
 fn standin_set(set: &std::path::Path, n: usize, with_masks: bool) -> ImageSet {
+    standin_set_with(set, n, with_masks, false)
+}
+
+/// [`standin_set`], crop-aligned when `crop` (each map over the square box of the image's
+/// ground-truth mask × the feature crop margin, as `standin-features --crop` writes them).
+fn standin_set_with(set: &std::path::Path, n: usize, with_masks: bool, crop: bool) -> ImageSet {
     let mesh: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(set.join("rest_mesh.json")).unwrap()).unwrap();
     let verts: Vec<[f32; 3]> = serde_json::from_value(mesh["vertices"].clone()).unwrap();
@@ -23,7 +29,12 @@ fn standin_set(set: &std::path::Path, n: usize, with_masks: bool) -> ImageSet {
         .enumerate()
         .map(|(k, img)| {
             let ids = image::open(set.join("aux").join(format!("{}_faceid.png", img.name))).unwrap().to_luma16();
-            emb.image(&img.rgb, ids.as_raw(), img.width as usize, img.height as usize, k as u64 + 1)
+            let extent = crop.then(|| {
+                let (_, _, gt) = read_mask(&find_named(&set.join("masks"), &img.name, &["png"]).unwrap()).unwrap();
+                let c = artic3d_core::mask_box_crop(&gt, img.width, img.height, artic3d_core::FEATURE_CROP_MARGIN);
+                [c.x0 as f32, c.y0 as f32, (c.x0 + c.side) as f32, (c.y0 + c.side) as f32]
+            });
+            emb.image_in(&img.rgb, ids.as_raw(), img.width as usize, img.height as usize, extent, k as u64 + 1)
         })
         .collect();
     ImageSet::new(images).unwrap().with_features(maps).unwrap()
@@ -32,7 +43,14 @@ fn standin_set(set: &std::path::Path, n: usize, with_masks: bool) -> ImageSet {
 #[test]
 fn cosegmented_masks_match_the_ground_truth() {
     let Some(set) = fox_dev_set("clean") else { return };
-    let inputs = standin_set(&set, 12, false);
+    for crop in [false, true] {
+        cosegment_and_compare(&set, crop);
+    }
+}
+
+fn cosegment_and_compare(set: &std::path::Path, crop: bool) {
+    let inputs = standin_set_with(set, 12, false, crop);
+    assert_eq!(inputs.features().unwrap()[0].bbox.is_some(), crop);
     assert!(!inputs.has_masks());
     let masks = estimate_masks(&inputs, &SemanticsConfig::default()).unwrap();
     let files = list_images(&set.join("masks")).unwrap();
@@ -51,7 +69,7 @@ fn cosegmented_masks_match_the_ground_truth() {
         }
     }
     let mean = ious.iter().sum::<f64>() / ious.len() as f64;
-    eprintln!("co-segmentation IoU per image {ious:.3?}, mean {mean:.4}");
+    eprintln!("co-segmentation (crop-aligned maps: {crop}) IoU per image {ious:.3?}, mean {mean:.4}");
     assert!(mean > 0.9, "mean IoU {mean}");
     assert!(ious.iter().all(|&i| i > 0.8), "{ious:?}");
     // User masks override estimated ones; estimated ones fill the rest.

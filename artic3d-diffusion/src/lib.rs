@@ -78,7 +78,7 @@ pub use clip::vision::{ClipVisionModel, ClipVisionOutput};
 pub use cluster::coseg::{CellFeatures, CellForeground, CosegConfig, cosegment};
 pub use cluster::kmeans::{KMeans, KMeansConfig};
 pub use cluster::pca::Pca;
-pub use cluster::refine::{RefineConfig, refine_foreground};
+pub use cluster::refine::{RefineConfig, refine_foreground, refine_foreground_in, upsample_cells_in};
 pub use dino::attention::{DEFAULT_ATTENTION_BUDGET, attention_chunk};
 pub use dino::config::{DinoConfig, DinoVariant};
 pub use dino::extractor::{DinoExtractor, DinoFeatures, ExtractMode, SALIENCY_HEADS, default_saliency_heads};

@@ -3,7 +3,8 @@
 //! cameras, poses, boxes and 2D projections of chosen joints.
 //!
 //! The layout follows the Fox development data: `images/NNNN.png`, `masks/NNNN.png`
-//! (255 = visible animal), `gt.json`.
+//! (255 = visible animal), `aux/NNNN_faceid.png` with `rest_mesh.json` (what
+//! `artic3d standin-features` reads), `gt.json`.
 
 use std::path::Path;
 
@@ -17,7 +18,7 @@ use crate::asset::Asset;
 use crate::camera::Camera;
 use crate::error::{RenderError, Result};
 use crate::faces::Faces;
-use crate::image_io::{save_gray_png, save_rgb_png, write_atomic};
+use crate::image_io::{save_gray_png, save_gray16_png, save_rgb_png, write_atomic};
 use crate::preview::{render_hard, shade_textured};
 
 /// What to generate. Every field has a default; `serde(default)` fills what a TOML/JSON file
@@ -49,6 +50,37 @@ pub struct SynthConfig {
     /// Probability that an image is truncated (principal point shifted so the animal leaves
     /// the frame).
     pub truncation_probability: f64,
+    /// Range of the animal's box height as a fraction of the image height; when set it
+    /// replaces [`SynthConfig::fill`] (a small animal in a wide frame: `[0.3, 0.3]` at
+    /// 1280×720). The same draws are made either way, so a set differing only in size and
+    /// scale has the same poses and views.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub scale: Option<[f64; 2]>,
+    /// What lies behind the animal.
+    #[serde(skip_serializing_if = "Background::is_random")]
+    pub background: Background,
+}
+
+/// The background of a synthetic image.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Background {
+    /// A plain colour, a vertical gradient or smooth value noise, chosen per image.
+    #[default]
+    Random,
+    /// One plain colour per image.
+    Flat,
+    /// Per-pixel uniform noise (high-frequency texture everywhere).
+    Noise,
+    /// Photos from this folder (`.png`, `.jpg`, `.jpeg`, `.webp`), one drawn per image,
+    /// scaled to cover the frame and centre-cropped.
+    Photos(std::path::PathBuf),
+}
+
+impl Background {
+    fn is_random(&self) -> bool {
+        *self == Background::Random
+    }
 }
 
 impl Default for SynthConfig {
@@ -65,6 +97,8 @@ impl Default for SynthConfig {
             fill: [0.6, 0.8],
             occluder_probability: 0.0,
             truncation_probability: 0.0,
+            scale: None,
+            background: Background::Random,
         }
     }
 }
@@ -93,6 +127,16 @@ impl SynthConfig {
         if !(f0 > 0.0 && f0 <= f1 && f1 <= 1.5) {
             return bad(format!("fill range must be ordered within (0, 1.5], got {f0}..{f1}"));
         }
+        if let Some([s0, s1]) = self.scale
+            && !(s0 > 0.0 && s0 <= s1 && s1 <= 1.5)
+        {
+            return bad(format!("scale range must be ordered within (0, 1.5], got {s0}..{s1}"));
+        }
+        if let Background::Photos(dir) = &self.background
+            && background_photos(dir)?.is_empty()
+        {
+            return bad(format!("the background folder {} holds no .png, .jpg or .webp photo", dir.display()));
+        }
         for (name, p) in [
             ("occluder_probability", self.occluder_probability),
             ("truncation_probability", self.truncation_probability),
@@ -114,7 +158,26 @@ pub struct SynthSummary {
     pub mean_coverage: f64,
 }
 
-/// Renders `asset` into a dataset under `out` (creating `images/`, `masks/`, `gt.json`).
+/// The photos of a background folder, sorted by name.
+fn background_photos(dir: &Path) -> Result<Vec<std::path::PathBuf>> {
+    let rd =
+        std::fs::read_dir(dir).map_err(|source| RenderError::Io { action: "reading", source, path: dir.into() })?;
+    let mut out: Vec<std::path::PathBuf> = rd
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| ["png", "jpg", "jpeg", "webp"].contains(&e.to_ascii_lowercase().as_str()))
+        })
+        .collect();
+    out.sort();
+    Ok(out)
+}
+
+/// Renders `asset` into a dataset under `out` (creating `images/`, `masks/`, `gt.json`, and
+/// `aux/NNNN_faceid.png` — uint16, 0 = background, else the front-most face + 1, ignoring
+/// occluders — with `rest_mesh.json`, the `vertices` and `faces` those ids index: what
+/// stand-in features are made from).
 /// `progress(done, total)` is called after each image.
 ///
 /// # Errors
@@ -148,6 +211,17 @@ pub fn synthesize(
         })
         .collect::<Result<_>>()?;
     let faces = Faces::new(asset.faces.clone(), asset.positions.len())?;
+    if asset.faces.len() >= usize::from(u16::MAX) {
+        return Err(RenderError::InvalidSetting(format!(
+            "the asset has {} faces; face-id maps hold at most {}",
+            asset.faces.len(),
+            u16::MAX - 1
+        )));
+    }
+    let photos = match &cfg.background {
+        Background::Photos(dir) => background_photos(dir)?,
+        _ => Vec::new(),
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let (w, h) = (cfg.width, cfg.height);
     let mut records = Vec::with_capacity(cfg.count);
@@ -160,8 +234,16 @@ pub fn synthesize(
         let posed = asset.pose(anim, time);
         let azimuth = rng.random_range(0.0..360.0);
         let elevation = rng.random_range(cfg.elevation_deg[0]..=cfg.elevation_deg[1]);
-        let fill = rng.random_range(cfg.fill[0]..=cfg.fill[1]);
-        let (mut cam, distance) = fit_camera(&posed, azimuth, elevation, fill, cfg.fov_deg, w, h);
+        let (mut cam, distance) = match cfg.scale {
+            None => {
+                let fill = rng.random_range(cfg.fill[0]..=cfg.fill[1]);
+                fit_camera(&posed, azimuth, elevation, Fit::LongerSide(fill * w.min(h) as f64), cfg.fov_deg, w, h)
+            }
+            Some([s0, s1]) => {
+                let scale = rng.random_range(s0..=s1);
+                fit_camera(&posed, azimuth, elevation, Fit::Height(scale * h as f64), cfg.fov_deg, w, h)
+            }
+        };
         let mut shift = [0.0f64; 2];
         if rng.random_bool(cfg.truncation_probability) {
             let axis = rng.random_range(0..3usize);
@@ -175,7 +257,19 @@ pub fn synthesize(
             cam.cy += shift[1];
         }
         let frame = render_hard(&posed, &faces, &cam, w, h)?;
-        let mut rgb = background(&mut rng, w, h);
+        let mut rgb = match &cfg.background {
+            Background::Random => background(&mut rng, w, h),
+            Background::Flat => {
+                let c: [f32; 3] = std::array::from_fn(|_| rng.random_range(0.0..1.0));
+                (0..w * h).flat_map(|_| c).collect()
+            }
+            Background::Noise => {
+                // Its own stream, so that the poses of later images do not depend on the size.
+                let mut own = ChaCha8Rng::seed_from_u64(cfg.seed ^ (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+                (0..w * h * 3).map(|_| own.random_range(0.0..1.0)).collect()
+            }
+            Background::Photos(_) => photo_background(&photos[rng.random_range(0..photos.len())], w, h)?,
+        };
         let light = (cam.centre() - centre_of(&posed)).normalize() + DVec3::new(0.3, 0.8, 0.2);
         let light = light.normalize().as_vec3();
         shade_textured(asset, &posed, &cam, &frame, Some(light), &mut rgb);
@@ -203,6 +297,8 @@ pub fn synthesize(
             .collect();
         save_rgb_png(&out.join(format!("images/{name}.png")), w, h, &rgb)?;
         save_gray_png(&out.join(format!("masks/{name}.png")), w, h, &mask)?;
+        let ids: Vec<u16> = frame.face_ids.iter().map(|f| f.map_or(0, |f| f as u16 + 1)).collect();
+        save_gray16_png(&out.join(format!("aux/{name}_faceid.png")), w, h, &ids)?;
         let mut camera = serde_json::to_value(&cam).map_err(|e| RenderError::InvalidSetting(e.to_string()))?;
         camera["azimuth_deg"] = json!(azimuth);
         camera["elevation_deg"] = json!(elevation);
@@ -236,6 +332,13 @@ pub fn synthesize(
         "camera_convention": "OpenCV: p_c = world_to_camera · [x, y, z, 1], u = fx·x_c/z_c + cx, v = fy·y_c/z_c + cy",
         "images": records,
     });
+    let mesh = json!({
+        "vertices": asset.positions.iter().map(|p| [p.x, p.y, p.z]).collect::<Vec<_>>(),
+        "faces": asset.faces,
+        "face_note": "aux/NNNN_faceid.png holds the index of the front-most of these faces + 1 (0 = background)",
+    });
+    let text = serde_json::to_string(&mesh).map_err(|e| RenderError::InvalidSetting(e.to_string()))?;
+    write_atomic(&out.join("rest_mesh.json"), text.as_bytes())?;
     let text = serde_json::to_string_pretty(&gt).map_err(|e| RenderError::InvalidSetting(e.to_string()))?;
     write_atomic(&out.join("gt.json"), text.as_bytes())?;
     Ok(SynthSummary { names, mean_coverage: coverage_sum / cfg.count as f64 })
@@ -251,13 +354,42 @@ fn centre_of(verts: &[Vec3]) -> DVec3 {
     ((lo + hi) * 0.5).as_dvec3()
 }
 
-/// A perspective camera at the given azimuth/elevation whose projected box has its longer
-/// side at `fill` × the shorter image side; returns it and its distance.
-fn fit_camera(verts: &[Vec3], azimuth: f64, elevation: f64, fill: f64, fov: f64, w: usize, h: usize) -> (Camera, f64) {
+/// What [`fit_camera`] sizes: the projected box's longer side, or its height, in pixels.
+#[derive(Clone, Copy)]
+enum Fit {
+    LongerSide(f64),
+    Height(f64),
+}
+
+/// A photo scaled to cover `w × h` (Catmull-Rom) and centre-cropped, as `[w·h·3]` in [0, 1].
+fn photo_background(path: &Path, w: usize, h: usize) -> Result<Vec<f32>> {
+    let img = image::open(path)
+        .map_err(|source| RenderError::Image { action: "reading", source, path: path.into() })?
+        .to_rgb8();
+    let (pw, ph) = img.dimensions();
+    let scale = (w as f64 / f64::from(pw)).max(h as f64 / f64::from(ph));
+    let (sw, sh) =
+        (((f64::from(pw) * scale).ceil() as u32).max(w as u32), ((f64::from(ph) * scale).ceil() as u32).max(h as u32));
+    let resized = image::imageops::resize(&img, sw, sh, image::imageops::FilterType::CatmullRom);
+    let (x0, y0) = ((sw - w as u32) / 2, (sh - h as u32) / 2);
+    let mut out = Vec::with_capacity(w * h * 3);
+    for y in 0..h as u32 {
+        for x in 0..w as u32 {
+            out.extend(resized.get_pixel(x0 + x, y0 + y).0.iter().map(|&c| f32::from(c) / 255.0));
+        }
+    }
+    Ok(out)
+}
+
+/// A perspective camera at the given azimuth/elevation whose projected box has the size
+/// `fit` asks for; returns it and its distance.
+fn fit_camera(verts: &[Vec3], azimuth: f64, elevation: f64, fit: Fit, fov: f64, w: usize, h: usize) -> (Camera, f64) {
     let target = centre_of(verts);
     let radius = verts.iter().map(|v| (v.as_dvec3() - target).length()).fold(0.0, f64::max).max(1e-6);
     let mut distance = 3.0 * radius;
-    let want = fill * w.min(h) as f64;
+    let want = match fit {
+        Fit::LongerSide(px) | Fit::Height(px) => px,
+    };
     let mut cam = Camera::look_at_perspective(
         Camera::orbit_eye(target, azimuth, elevation, distance),
         target,
@@ -273,7 +405,10 @@ fn fit_camera(verts: &[Vec3], azimuth: f64, elevation: f64, fill: f64, fov: f64,
             lo = [lo[0].min(u), lo[1].min(vv)];
             hi = [hi[0].max(u), hi[1].max(vv)];
         }
-        let side = (hi[0] - lo[0]).max(hi[1] - lo[1]);
+        let side = match fit {
+            Fit::LongerSide(_) => (hi[0] - lo[0]).max(hi[1] - lo[1]),
+            Fit::Height(_) => hi[1] - lo[1],
+        };
         // Projected size is close to inversely proportional to the distance to the centre.
         distance = (distance * side / want).max(radius * 1.05);
         cam = Camera::look_at_perspective(

@@ -6,18 +6,11 @@ use std::path::PathBuf;
 use anyhow::{Context, bail};
 use artic3d::run_folder::write_atomic;
 use artic3d_core::{
-    ImageSet, ReconstructConfig, cluster_overlay, estimate_masks, extract_features, feature_path, pixel_clusters,
+    DinoView, FEATURE_CROP_MARGIN, ImageSet, ReconstructConfig, cluster_overlay, estimate_masks,
+    extract_feature_map_in, feature_path, pixel_clusters,
 };
 use artic3d_diffusion::{DinoExtractor, DinoVariant, ExtractMode};
-use clap::{Args, ValueEnum};
-
-#[derive(Debug, Clone, Copy, ValueEnum)]
-enum Mode {
-    /// One pass at 512² (ViT-S/8: 64×64 cells), the method's kept features.
-    Standard,
-    /// 1024², four 512² quadrants (ViT-S/8: 128×128 cells).
-    HighRes,
-}
+use clap::Args;
 
 #[derive(Debug, Args)]
 pub struct FeaturesArgs {
@@ -34,8 +27,13 @@ pub struct FeaturesArgs {
     #[arg(long)]
     masks: Option<PathBuf>,
     /// Extraction mode.
-    #[arg(long, value_enum, default_value = "standard")]
-    mode: Mode,
+    #[arg(long, visible_alias = "dino-mode", value_enum, default_value = "standard")]
+    mode: super::DinoMode,
+    /// Run DINO on the whole photo (squashed to a square) instead of the square crop around
+    /// the animal (its mask's box, or the salient cells' box, × 1.5); the files then have no
+    /// `box`.
+    #[arg(long)]
+    whole_image: bool,
     /// Output folder: NAME.safetensors, masks/NAME.png, clusters/NAME.png.
     #[arg(long)]
     out: PathBuf,
@@ -53,16 +51,22 @@ pub fn run(a: FeaturesArgs) -> anyhow::Result<()> {
         bail!("{}: is a {got:?} model, not {want:?}", path.display());
     }
     let inputs = ImageSet::read_with(&a.images, a.masks.as_deref())?;
-    let mode = match a.mode {
-        Mode::Standard => ExtractMode::Standard,
-        Mode::HighRes => ExtractMode::HighRes,
-    };
-    let maps = extract_features(&inputs, &dino, mode, &|i, n| eprintln!("features {i}/{n}"))?;
+    let mode = ExtractMode::from(a.mode);
+    let cfg = ReconstructConfig::default();
+    let view = if a.whole_image { DinoView::WholeImage } else { DinoView::Crop { margin: FEATURE_CROP_MARGIN } };
+    let maps = inputs
+        .iter()
+        .enumerate()
+        .map(|(i, img)| {
+            let map = extract_feature_map_in(img, &dino, mode, view);
+            eprintln!("features {}/{}", i + 1, inputs.len());
+            map
+        })
+        .collect::<Result<Vec<_>, _>>()?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     for (img, map) in inputs.iter().zip(&maps) {
         write_atomic(&feature_path(&a.out, &img.name), &map.to_bytes()?)?;
     }
-    let cfg = ReconstructConfig::default();
     let inputs = inputs.with_features(maps)?;
     let inputs = if inputs.has_masks() {
         inputs

@@ -84,3 +84,22 @@ pub(crate) fn parse_pair(s: &str) -> Result<[f64; 2], String> {
         b.trim().parse().map_err(|_| format!("bad number in {s:?}"))?,
     ])
 }
+
+/// DINO's resolution mode (`--dino-mode`), on the square crop around each animal.
+#[derive(Debug, Clone, Copy, Default, clap::ValueEnum)]
+pub(crate) enum DinoMode {
+    /// One pass at 512² (ViT-S/8: 64×64 cells), the method's kept features.
+    #[default]
+    Standard,
+    /// 1024², four 512² quadrants (ViT-S/8: 128×128 cells).
+    HighRes,
+}
+
+impl From<DinoMode> for artic3d_diffusion::ExtractMode {
+    fn from(m: DinoMode) -> Self {
+        match m {
+            DinoMode::Standard => Self::Standard,
+            DinoMode::HighRes => Self::HighRes,
+        }
+    }
+}

@@ -61,6 +61,9 @@ pub struct ReconstructArgs {
     /// A DINOv2 model (a `facebook/dinov2-small` folder or a `.safetensors` file).
     #[arg(long)]
     dinov2: Option<PathBuf>,
+    /// DINO's resolution mode, on the square crop around each animal.
+    #[arg(long, value_enum, default_value = "standard")]
+    dino_mode: super::DinoMode,
     /// Skeleton JSON; without it the skeleton is discovered from the masks.
     #[arg(long)]
     skeleton: Option<PathBuf>,
@@ -140,6 +143,7 @@ pub fn run(a: ReconstructArgs) -> anyhow::Result<()> {
     if let Some(f) = &a.features {
         builder = builder.features(f);
     }
+    builder = builder.dino_mode(a.dino_mode.into());
     if let Some(p) = &a.dino {
         builder = builder.dino(p, Some(artic3d_diffusion::DinoVariant::Vit));
     }

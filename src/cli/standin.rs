@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use artic3d_core::{
-    IMAGE_EXTENSIONS, StandinConfig, StandinEmbedding, feature_path, find_named, list_images, read_mask,
+    IMAGE_EXTENSIONS, StandinConfig, StandinEmbedding, feature_path, find_named, list_images, mask_box_crop, read_mask,
 };
 use clap::Args;
 
@@ -32,11 +32,25 @@ pub struct StandinArgs {
     /// Seed of the embedding and the noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Crop-aligned maps: the grid covers the square box around the animal's mask (its
+    /// longer side × `--margin`), written as the file's `box`, as `artic3d features` does for
+    /// DINO. Without it the grid covers the whole image.
+    #[arg(long)]
+    crop: bool,
+    /// The crop's side as a multiple of the mask box's longer side (with `--crop`).
+    #[arg(long, default_value_t = artic3d_core::FEATURE_CROP_MARGIN)]
+    margin: f64,
+    /// Weight of local texture in the background descriptors (0: colour alone).
+    #[arg(long, default_value_t = 0.0)]
+    texture: f32,
 }
 
 pub fn run(a: StandinArgs) -> anyhow::Result<()> {
     if a.grid == 0 || a.dim == 0 {
         bail!("--grid and --dim must be at least 1");
+    }
+    if !(a.margin.is_finite() && a.margin >= 1.0 && a.texture.is_finite() && a.texture >= 0.0) {
+        bail!("--margin must be at least 1 and --texture at least 0");
     }
     let mesh_path = a.set.join("rest_mesh.json");
     let mesh: serde_json::Value = serde_json::from_str(
@@ -47,7 +61,14 @@ pub fn run(a: StandinArgs) -> anyhow::Result<()> {
         .with_context(|| format!("{}: `vertices` must be [[x, y, z], …]", mesh_path.display()))?;
     let faces: Vec<[u32; 3]> = serde_json::from_value(mesh["faces"].clone())
         .with_context(|| format!("{}: `faces` must be [[a, b, c], …]", mesh_path.display()))?;
-    let cfg = StandinConfig { grid: a.grid, dim: a.dim, noise: a.noise, seed: a.seed, ..Default::default() };
+    let cfg = StandinConfig {
+        grid: a.grid,
+        dim: a.dim,
+        noise: a.noise,
+        seed: a.seed,
+        texture: a.texture,
+        ..Default::default()
+    };
     let embedding = StandinEmbedding::new(&verts, &faces, &cfg);
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let images = list_images(&a.set.join("images"))?;
@@ -62,6 +83,8 @@ pub fn run(a: StandinArgs) -> anyhow::Result<()> {
         // The face ids ignore occluders; where the set has a visible-fox mask, occluded
         // pixels show the occluder, so they get background descriptors.
         let mut ids = ids.into_raw();
+        // The animal's visible mask (the face ids where the set has none) sets the crop.
+        let mut visible: Vec<f32> = ids.iter().map(|&id| f32::from(u8::from(id > 0))).collect();
         if let Some(mpath) = find_named(&a.set.join("masks"), name, &IMAGE_EXTENSIONS) {
             let (mw, mh, mask) = read_mask(&mpath)?;
             if (mw, mh) != (w, h) {
@@ -72,16 +95,22 @@ pub fn run(a: StandinArgs) -> anyhow::Result<()> {
                     *id = 0
                 }
             });
+            visible = mask;
         }
+        let extent = a.crop.then(|| {
+            let c = mask_box_crop(&visible, w, h, a.margin);
+            [c.x0 as f32, c.y0 as f32, (c.x0 + c.side) as f32, (c.y0 + c.side) as f32]
+        });
         let rgbf: Vec<f32> = rgb.as_raw().iter().map(|&c| f32::from(c) / 255.0).collect();
-        let map = embedding.image(&rgbf, &ids, w as usize, h as usize, k as u64 + 1);
+        let map = embedding.image_in(&rgbf, &ids, w as usize, h as usize, extent, k as u64 + 1);
         artic3d::run_folder::write_atomic(&feature_path(&a.out, name), &map.to_bytes()?)?;
     }
     println!(
-        "wrote {} stand-in feature files ({}×{} cells, D = {}) to {}",
+        "wrote {} stand-in feature files ({}×{} cells over {}, D = {}) to {}",
         images.len(),
         a.grid,
         a.grid,
+        if a.crop { "the crop around each animal" } else { "each whole image" },
         a.dim,
         a.out.display()
     );

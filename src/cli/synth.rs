@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use artic3d_render::asset::Asset;
-use artic3d_render::synth::{SynthConfig, synthesize};
+use artic3d_render::synth::{Background, SynthConfig, synthesize};
 use clap::Args;
 
 #[derive(Debug, Args)]
@@ -12,7 +12,8 @@ pub struct SynthArgs {
     /// The rigged glTF (.glb or .gltf) to render.
     #[arg(long)]
     asset: PathBuf,
-    /// Output folder (images/, masks/, gt.json are written there).
+    /// Output folder (images/, masks/, aux/ face ids, rest_mesh.json and gt.json are written
+    /// there).
     #[arg(long)]
     out: PathBuf,
     /// Number of images.
@@ -43,8 +44,33 @@ pub struct SynthArgs {
     #[arg(long, default_value_t = 0.0)]
     occluders: f64,
     /// Probability of truncation (animal partly out of frame) per image.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, visible_alias = "truncate", default_value_t = 0.0)]
     truncation: f64,
+    /// The animal's height as a fraction of the image height, S or MIN,MAX (replaces
+    /// --fill): `--size 1280x720 --scale 0.3` is a small animal in a wide frame.
+    #[arg(long, value_parser = parse_scale)]
+    scale: Option<[f64; 2]>,
+    /// Background: `random` (plain, gradient or smooth noise per image), `flat`, `noise`
+    /// (per-pixel), or a folder of photos to draw from.
+    #[arg(long, default_value = "random", value_parser = parse_background)]
+    background: Background,
+}
+
+fn parse_scale(s: &str) -> Result<[f64; 2], String> {
+    match s.parse::<f64>() {
+        Ok(v) => Ok([v, v]),
+        Err(_) => super::parse_pair(s),
+    }
+}
+
+fn parse_background(s: &str) -> Result<Background, String> {
+    Ok(match s {
+        "random" => Background::Random,
+        "flat" => Background::Flat,
+        "noise" => Background::Noise,
+        dir if std::path::Path::new(dir).is_dir() => Background::Photos(PathBuf::from(dir)),
+        other => return Err(format!("expected random, flat, noise or a folder of photos, got {other:?}")),
+    })
 }
 
 pub fn run(a: SynthArgs) -> anyhow::Result<()> {
@@ -61,6 +87,8 @@ pub fn run(a: SynthArgs) -> anyhow::Result<()> {
         fill: a.fill,
         occluder_probability: a.occluders,
         truncation_probability: a.truncation,
+        scale: a.scale,
+        background: a.background,
     };
     let bar = indicatif::ProgressBar::new(cfg.count as u64)
         .with_style(

@@ -1,8 +1,10 @@
 //! Per-image descriptor maps and the feature folder (`DIR/NAME.safetensors`, tensor
-//! `features` float32 `[D, h, w]` over the whole input image, optional `saliency` float32
-//! `[h, w]` in [0, 1]): what `artic3d features` writes and `reconstruct --features` reads.
-//! Any extractor can write it; cell `(i, j)` covers pixels `y ∈ [i·H/h, (i+1)·H/h)`,
-//! `x ∈ [j·W/w, (j+1)·W/w)`.
+//! `features` float32 `[D, h, w]`, optional `saliency` float32 `[h, w]` in [0, 1], optional
+//! `box` float32 `[4]`): what `artic3d features` writes and `reconstruct --features` reads.
+//! Any extractor can write it. Without `box` the grid covers the whole input image: cell
+//! `(i, j)` covers pixels `y ∈ [i·H/h, (i+1)·H/h)`, `x ∈ [j·W/w, (j+1)·W/w)`. With `box` =
+//! `(x0, y0, x1, y1)` in pixels it covers that box instead (a crop around the animal; the
+//! box may reach past the image, and cells there are treated as unknown).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -16,6 +18,8 @@ use crate::error::{CoreError, Result};
 pub const FEATURES_TENSOR: &str = "features";
 /// The optional tensor holding the saliency.
 pub const SALIENCY_TENSOR: &str = "saliency";
+/// The optional tensor holding the box the grid covers (float32 `[x0, y0, x1, y1]`, pixels).
+pub const BOX_TENSOR: &str = "box";
 
 /// One image's descriptors on an `h × w` cell grid over the whole image.
 #[derive(Clone, Debug, PartialEq)]
@@ -30,6 +34,8 @@ pub struct FeatureMap {
     pub features: Vec<f32>,
     /// `[h · w]` saliency in [0, 1], when known.
     pub saliency: Option<Vec<f32>>,
+    /// The box `[x0, y0, x1, y1]` (pixels) the grid covers; `None`: the whole image.
+    pub bbox: Option<[f32; 4]>,
 }
 
 fn bad(path: &Path, message: impl Into<String>) -> CoreError {
@@ -53,6 +59,11 @@ impl FeatureMap {
         }
         if let Some(k) = self.features.iter().position(|v| !v.is_finite()) {
             return Err(bad(path, format!("`{FEATURES_TENSOR}` has a non-finite value at flat index {k}")));
+        }
+        if let Some(b) = self.bbox
+            && !(b.iter().all(|v| v.is_finite()) && b[2] > b[0] && b[3] > b[1])
+        {
+            return Err(bad(path, format!("`{BOX_TENSOR}` {b:?} must be finite with x1 > x0 and y1 > y0")));
         }
         if let Some(s) = &self.saliency {
             if s.len() != self.h * self.w {
@@ -100,7 +111,24 @@ impl FeatureMap {
                 Some(s.flatten_all()?.to_vec1::<f32>()?)
             }
         };
-        let map = Self { dim, h, w, features, saliency };
+        let bbox = match tensors.get(BOX_TENSOR) {
+            None => None,
+            Some(b) => {
+                if b.dims() != [4] || b.dtype() != DType::F32 {
+                    return Err(bad(
+                        path,
+                        format!(
+                            "`{BOX_TENSOR}` must be float32 [4] (x0, y0, x1, y1), got {:?} {:?}",
+                            b.dtype(),
+                            b.dims()
+                        ),
+                    ));
+                }
+                let v = b.to_vec1::<f32>()?;
+                Some([v[0], v[1], v[2], v[3]])
+            }
+        };
+        let map = Self { dim, h, w, features, saliency, bbox };
         map.validate(path)?;
         Ok(map)
     }
@@ -117,6 +145,9 @@ impl FeatureMap {
         );
         if let Some(s) = &self.saliency {
             t.insert(SALIENCY_TENSOR.to_string(), Tensor::from_vec(s.clone(), (self.h, self.w), &Device::Cpu)?);
+        }
+        if let Some(b) = self.bbox {
+            t.insert(BOX_TENSOR.to_string(), Tensor::from_vec(b.to_vec(), 4, &Device::Cpu)?);
         }
         let views: Vec<(String, Tensor)> = t.into_iter().collect();
         safetensors::serialize(views.iter().map(|(k, v)| (k.as_str(), v)), None)
@@ -146,7 +177,34 @@ impl FeatureMap {
         let p = self.h * self.w;
         let features = (0..self.dim).flat_map(|k| pool(&self.features[k * p..(k + 1) * p])).collect();
         let saliency = self.saliency.as_deref().map(pool);
-        Self { dim: self.dim, h, w, features, saliency }
+        // The pooled grid covers whole blocks: a side that did not divide grows the extent.
+        let bbox = self.bbox.map(|[x0, y0, x1, y1]| {
+            let (cw, ch) = ((x1 - x0) / self.w as f32, (y1 - y0) / self.h as f32);
+            [x0, y0, x0 + cw * (w * f) as f32, y0 + ch * (h * f) as f32]
+        });
+        Self { dim: self.dim, h, w, features, saliency, bbox }
+    }
+
+    /// The box the grid covers, `[x0, y0, x1, y1]` in pixels of a `width × height` image.
+    pub fn extent(&self, width: u32, height: u32) -> [f64; 4] {
+        match self.bbox {
+            Some(b) => b.map(f64::from),
+            None => [0.0, 0.0, f64::from(width), f64::from(height)],
+        }
+    }
+
+    /// Whether each cell's centre lies inside the `width × height` image (all `true` for a
+    /// grid over the whole image).
+    pub fn cells_in_frame(&self, width: u32, height: u32) -> Vec<bool> {
+        let [x0, y0, x1, y1] = self.extent(width, height);
+        (0..self.h * self.w)
+            .map(|c| {
+                let x = x0 + (c % self.w) as f64 * (x1 - x0) / self.w as f64;
+                let y = y0 + (c / self.w) as f64 * (y1 - y0) / self.h as f64;
+                let (cx, cy) = (x + 0.5 * (x1 - x0) / self.w as f64, y + 0.5 * (y1 - y0) / self.h as f64);
+                cx >= 0.0 && cy >= 0.0 && cx < f64::from(width) && cy < f64::from(height)
+            })
+            .collect()
     }
 
     /// `[h · w · D]` the descriptors cell-major, each divided by its L2 norm (DINO keys are
@@ -165,10 +223,12 @@ impl FeatureMap {
 
     /// Samples cell-major descriptors `cells` (`[h·w·D]`) of this grid over an image of
     /// `width × height` pixels at the centres of an `hw × hw` grid over `crop`: bilinear
-    /// between cell centres, `None` for grid cells whose centre lies outside the image.
+    /// between cell centres, `None` for grid cells whose centre lies outside the image or
+    /// outside the box the map covers.
     pub fn sample_crop(&self, cells: &[f32], width: u32, height: u32, crop: &Crop, hw: usize) -> Vec<Option<Vec<f32>>> {
         let d = self.dim;
         let at = |i: usize, j: usize| &cells[(i * self.w + j) * d..(i * self.w + j + 1) * d];
+        let [bx0, by0, bx1, by1] = self.extent(width, height);
         (0..hw * hw)
             .map(|c| {
                 let (gi, gj) = (c / hw, c % hw);
@@ -176,8 +236,11 @@ impl FeatureMap {
                 if x < 0.0 || y < 0.0 || x >= f64::from(width) || y >= f64::from(height) {
                     return None;
                 }
-                let fx = (x * self.w as f64 / f64::from(width) - 0.5).clamp(0.0, (self.w - 1) as f64);
-                let fy = (y * self.h as f64 / f64::from(height) - 0.5).clamp(0.0, (self.h - 1) as f64);
+                if x < bx0 || y < by0 || x >= bx1 || y >= by1 {
+                    return None;
+                }
+                let fx = ((x - bx0) * self.w as f64 / (bx1 - bx0) - 0.5).clamp(0.0, (self.w - 1) as f64);
+                let fy = ((y - by0) * self.h as f64 / (by1 - by0) - 0.5).clamp(0.0, (self.h - 1) as f64);
                 let (j0, i0) = (fx.floor() as usize, fy.floor() as usize);
                 let (j1, i1) = ((j0 + 1).min(self.w - 1), (i0 + 1).min(self.h - 1));
                 let (tx, ty) = ((fx - j0 as f64) as f32, (fy - i0 as f64) as f32);
@@ -231,6 +294,7 @@ mod tests {
 
     fn map() -> FeatureMap {
         FeatureMap {
+            bbox: None,
             dim: 2,
             h: 2,
             w: 3,
@@ -281,10 +345,59 @@ mod tests {
         assert!(s[6].is_none(), "row 2 lies below the image");
         let u = m.unit_cells();
         // Pooling 2×2 blocks of a 4×6 map gives a 2×3 map of block means.
-        let big = FeatureMap { dim: 1, h: 4, w: 6, features: (0..24).map(|v| v as f32).collect(), saliency: None };
+        let big = FeatureMap {
+            dim: 1,
+            h: 4,
+            w: 6,
+            features: (0..24).map(|v| v as f32).collect(),
+            saliency: None,
+            bbox: None,
+        };
         let p = big.pooled(3);
         assert_eq!((p.h, p.w), (2, 3));
         assert_eq!(p.features, vec![3.5, 5.5, 7.5, 15.5, 17.5, 19.5]);
         assert!((u[0] - 1.0).abs() < 1e-6 && (u[11] - 1.0 / 37f32.sqrt()).abs() < 1e-6);
+    }
+
+    /// A map over a box: its `box` survives a file round trip, it samples a crop as a
+    /// whole-image map of the box's pixels would, it says which cells lie past the image, a
+    /// bad box is refused, and pooling keeps the extent.
+    #[test]
+    fn maps_over_a_box() {
+        let dir = std::env::temp_dir().join(format!("artic3d-features-box-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut boxed = map();
+        // 2×3 cells over x ∈ [10, 40), y ∈ [-10, 10) of a 30×20 image: row 0 lies above it
+        // and column 2 right of it.
+        boxed.bbox = Some([10.0, -10.0, 40.0, 10.0]);
+        let p = feature_path(&dir, "boxed");
+        std::fs::write(&p, boxed.to_bytes().unwrap()).unwrap();
+        assert_eq!(FeatureMap::read(&p).unwrap(), boxed);
+        assert_eq!(boxed.cells_in_frame(30, 20), vec![false, false, false, true, true, false]);
+        assert!(map().cells_in_frame(30, 20).iter().all(|&f| f));
+        let cells = boxed.unit_cells();
+        // A crop whose 3×3 grid centres sit on cell centres (10 px cells, from x = 10, y = -10).
+        let crop = Crop { x0: 10.0, y0: -10.0, side: 30.0, width: 30, height: 20 };
+        let s = boxed.sample_crop(&cells, 30, 20, &crop, 3);
+        assert!(s[0].is_none() && s[1].is_none(), "row 0 is above the image");
+        assert_eq!(s[3].as_deref(), Some(&cells[3 * 2..4 * 2]), "cell (1, 0)");
+        assert_eq!(s[4].as_deref(), Some(&cells[4 * 2..5 * 2]), "cell (1, 1)");
+        assert!(s[5].is_none(), "x = 35 is right of the image");
+        assert!(s[6].is_none(), "row 2 lies below the box");
+        let mut bad = map();
+        bad.bbox = Some([5.0, 0.0, 5.0, 10.0]);
+        std::fs::write(&p, bad.to_bytes().unwrap()).unwrap();
+        assert!(FeatureMap::read(&p).unwrap_err().to_string().contains("x1 > x0"));
+        let big = FeatureMap {
+            dim: 1,
+            h: 5,
+            w: 5,
+            features: vec![1.0; 25],
+            saliency: None,
+            bbox: Some([0.0, 0.0, 50.0, 50.0]),
+        };
+        // 3×3 blocks of 10 px cells: the pooled 2×2 grid covers 60 px.
+        assert_eq!(big.pooled(2).bbox, Some([0.0, 0.0, 60.0, 60.0]));
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -18,6 +18,9 @@ type Pairs = (Vec<(u32, [f32; 2], f32)>, Vec<([f32; 2], f32)>);
 ///   `w²‖uv − c_p‖² + (1 − m_p)² + ‖ψ_b − φ_p‖²/d`; the per-part additive costs are
 ///   tabulated once, and the cells are searched in rings around the vertex's nearest cell
 ///   until the ring's distance alone exceeds the best cost found.
+///
+/// A cell outside the photo (`frame[p] < ½`) may hold any point: its additive cost is 0 (its
+/// mask and features are unknown), as the mask-only chamfer treats it.
 #[allow(clippy::too_many_arguments)]
 fn semantic_pairs<'p>(
     uvb: &[f32],
@@ -28,6 +31,7 @@ fn semantic_pairs<'p>(
     verts_per_part: usize,
     hw: usize,
     w: f32,
+    frame: Option<&[f32]>,
 ) -> Pairs {
     let n = uvb.len() / 2;
     let p_count = hw * hw;
@@ -39,8 +43,14 @@ fn semantic_pairs<'p>(
         phi[p * d..(p + 1) * d].iter().zip(psi(b)).map(|(a, c)| (a - c) * (a - c)).sum::<f32>() * inv_d
     };
     // Per part and cell: the constant part of the vertex → cell cost.
-    let costs: Vec<Vec<f32>> =
-        (0..nb).map(|b| (0..p_count).map(|p| (if m[p] > 0.0 { 0.0 } else { 1.0 }) + fdist(p, b)).collect()).collect();
+    let outside = |p: usize| frame.is_some_and(|f| f[p] < 0.5);
+    let costs: Vec<Vec<f32>> = (0..nb)
+        .map(|b| {
+            (0..p_count)
+                .map(|p| if outside(p) { 0.0 } else { (if m[p] > 0.0 { 0.0 } else { 1.0 }) + fdist(p, b) })
+                .collect()
+        })
+        .collect();
     let trees: Vec<ImmutableKdTree<f32, 2>> = (0..nb)
         .map(|b| {
             let pts: Vec<[f32; 2]> = (b * verts_per_part..((b + 1) * verts_per_part).min(n))
@@ -201,12 +211,12 @@ pub fn feature_loss(
             let m = &grid.masks[img];
             let phi = &grid.features[img];
             let uvb = &values[bi * n * 2..(bi + 1) * n * 2];
-            if d > 0 {
-                let psi = |b: usize| &part_feats[b * d..(b + 1) * d];
-                return semantic_pairs(uvb, m, phi, d, &psi, verts_per_part, hw, w);
-            }
             // A point over a cell outside the photo may be there: such cells match any point.
             let frame = grid.in_frame.get(img).filter(|f| f.len() == p_count);
+            if d > 0 {
+                let psi = |b: usize| &part_feats[b * d..(b + 1) * d];
+                return semantic_pairs(uvb, m, phi, d, &psi, verts_per_part, hw, w, frame.map(Vec::as_slice));
+            }
             let vval = |p: usize| if m[p] > 0.0 || frame.is_some_and(|f| f[p] < 0.5) { 1.0f32 } else { 0.0 };
             let fg: Vec<usize> = (0..p_count).filter(|&p| m[p] > 0.0).collect();
             let vpts: Vec<[f32; 3]> = (0..n).map(|k| [w * uvb[k * 2], w * uvb[k * 2 + 1], 1.0]).collect();
@@ -292,8 +302,10 @@ mod tests {
         (grid, psi, uv, vpp, nb * vpp)
     }
 
-    /// The loss by comparing every cell with every vertex (spec §8.1 literally).
+    /// The loss by comparing every cell with every vertex (spec §8.1 literally); a cell
+    /// outside the photo costs a vertex only its distance.
     fn brute_force(grid: &FeatureGrid, psi: &[f32], uv: &[f32], vpp: usize, w: f32) -> f64 {
+        let outside = |p: usize| grid.in_frame.first().is_some_and(|f| f[p] < 0.5);
         let (hw, d) = (grid.hw, grid.dim);
         let n = uv.len() / 2;
         let q = |p: usize| {
@@ -315,9 +327,56 @@ mod tests {
             .map(|p| verts.iter().map(|v| d2(&cells[p], v)).fold(f64::INFINITY, f64::min))
             .sum::<f64>()
             / (hw * hw) as f64;
-        let t2: f64 =
-            verts.iter().map(|v| cells.iter().map(|c| d2(c, v)).fold(f64::INFINITY, f64::min)).sum::<f64>() / n as f64;
+        let t2: f64 = verts
+            .iter()
+            .map(|v| {
+                cells
+                    .iter()
+                    .enumerate()
+                    .map(|(p, c)| if outside(p) { d2(&c[..2], &v[..2]) } else { d2(c, v) })
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .sum::<f64>()
+            / n as f64;
         t1 + 0.1 * t2
+    }
+
+    /// Cells past the photo's edge (the two right columns, the top row) take any vertex at
+    /// no cost beyond its distance, with features and without: the indexed search equals the
+    /// brute force, and a vertex moved onto such a cell costs less than on a background cell.
+    #[test]
+    fn cells_outside_the_photo_cost_only_distance() {
+        for seed in 0..10 {
+            let (mut grid, psi, uv, vpp, n) = setup(seed);
+            let hw = grid.hw;
+            grid.in_frame =
+                vec![(0..hw * hw).map(|p| if p % hw >= hw - 2 || p / hw == 0 { 0.0 } else { 1.0 }).collect()];
+            for w in [1.0f32, 2.0] {
+                let t = Tensor::from_vec(uv.clone(), (1, n, 2), &Device::Cpu).unwrap();
+                let got = feature_loss(&t, &grid, &[0], &psi, vpp, f64::from(w)).unwrap().to_scalar::<f32>().unwrap();
+                let want = brute_force(&grid, &psi, &uv, vpp, w);
+                assert!((f64::from(got) - want).abs() < 1e-5 * want.max(1.0), "seed {seed} w {w}: {got} vs {want}");
+            }
+        }
+        // Without features: one vertex over the top-left background cell, then over the top
+        // row's out-of-frame cells.
+        let (hw, vpp) = (12, 4);
+        let mut grid =
+            FeatureGrid::from_masks(hw, vec![(0..hw * hw).map(|p| f32::from(u8::from(p / hw > 5))).collect()]);
+        let base: Vec<f32> = (0..vpp).flat_map(|k| [0.5 + 0.05 * k as f32, 0.8]).collect();
+        let cost = |grid: &FeatureGrid, extra: [f32; 2]| {
+            let mut v = base.clone();
+            v.extend(extra);
+            let t = Tensor::from_vec(v, (1, vpp + 1, 2), &Device::Cpu).unwrap();
+            feature_loss(&t, grid, &[0], &[], vpp + 1, 1.0).unwrap().to_scalar::<f32>().unwrap()
+        };
+        let inside = cost(&grid, [0.0, 0.0]);
+        grid.in_frame = vec![(0..hw * hw).map(|p| if p / hw == 0 { 0.0 } else { 1.0 }).collect()];
+        let outside = cost(&grid, [0.0, 0.0]);
+        // Inside, its nearest admissible cell is the foreground's top-left one, (0, 6/11):
+        // the vertex → pixel mean gains 0.1·(6/11)²/5; outside, nothing.
+        let want = 0.1 * (6.0f32 / 11.0).powi(2) / (vpp + 1) as f32;
+        assert!((inside - outside - want).abs() < 1e-5, "out-of-frame {outside} vs background {inside}, want {want}");
     }
 
     #[test]

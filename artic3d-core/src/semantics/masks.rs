@@ -3,7 +3,7 @@
 //! refinement at the photo's resolution, and (one animal per photo) the largest blob with
 //! its holes filled.
 
-use artic3d_diffusion::{CellFeatures, cosegment, refine_foreground};
+use artic3d_diffusion::{CellFeatures, cosegment, refine_foreground, refine_foreground_in};
 use artic3d_skeleton::discover::{LabelMask, fill_small_holes};
 
 use crate::data::ImageSet;
@@ -20,10 +20,21 @@ pub fn estimate_masks(inputs: &ImageSet, cfg: &SemanticsConfig) -> Result<Vec<Ve
         CoreError::Input("masks cannot be estimated without features (give --features or --dino)".into())
     })?;
     let cells: Vec<Vec<f32>> = maps.iter().map(|m| m.unit_cells()).collect();
+    // Cells of a crop-aligned map past the photo's edge are padding: they join no clustering.
+    let frames: Vec<Option<Vec<bool>>> =
+        inputs.iter().zip(maps).map(|(img, m)| m.bbox.map(|_| m.cells_in_frame(img.width, img.height))).collect();
     let views: Vec<CellFeatures<'_>> = maps
         .iter()
         .zip(&cells)
-        .map(|(m, c)| CellFeatures { h: m.h, w: m.w, dim: m.dim, cells: c, saliency: m.saliency.as_deref() })
+        .zip(&frames)
+        .map(|((m, c), f)| CellFeatures {
+            h: m.h,
+            w: m.w,
+            dim: m.dim,
+            cells: c,
+            saliency: m.saliency.as_deref(),
+            in_frame: f.as_deref(),
+        })
         .collect();
     let (fg, _, _) = cosegment(&views, &cfg.coseg);
     inputs
@@ -32,7 +43,10 @@ pub fn estimate_masks(inputs: &ImageSet, cfg: &SemanticsConfig) -> Result<Vec<Ve
         .zip(&fg)
         .map(|((img, m), f)| {
             let (w, h) = (img.width as usize, img.height as usize);
-            let mut mask = refine_foreground(&f.score, m.h, m.w, &img.rgb, w, h, &cfg.refine);
+            let mut mask = match m.bbox {
+                None => refine_foreground(&f.score, m.h, m.w, &img.rgb, w, h, &cfg.refine),
+                Some(b) => refine_foreground_in(&f.score, m.h, m.w, b, &img.rgb, w, h, &cfg.refine),
+            };
             if cfg.largest_blob {
                 // One animal: its largest blob, with every hole that does not reach the border filled.
                 let lm = LabelMask {

@@ -43,6 +43,16 @@ pub struct CellFeatures<'a> {
     pub cells: &'a [f32],
     /// `[h · w]` saliency in [0, 1], when the extractor gives one.
     pub saliency: Option<&'a [f32]>,
+    /// `[h · w]` whether each cell lies inside the photo (`None`: all do). A grid over a
+    /// crop padded past the photo's edge has cells of padding: they join no clustering and
+    /// are background.
+    pub in_frame: Option<&'a [bool]>,
+}
+
+impl CellFeatures<'_> {
+    fn inside(&self, c: usize) -> bool {
+        self.in_frame.is_none_or(|f| f[c])
+    }
 }
 
 /// What co-segmentation finds for one image.
@@ -83,7 +93,7 @@ pub fn cosegment(images: &[CellFeatures<'_>], cfg: &CosegConfig) -> (Vec<CellFor
     let mut count = 0usize;
     for img in images {
         for (c, s) in salient(img, cfg.saliency).into_iter().enumerate() {
-            if s {
+            if s && img.inside(c) {
                 for (m, &v) in mean.iter_mut().zip(&img.cells[c * dim..(c + 1) * dim]) {
                     *m += f64::from(v);
                 }
@@ -94,9 +104,17 @@ pub fn cosegment(images: &[CellFeatures<'_>], cfg: &CosegConfig) -> (Vec<CellFor
     let mean: Vec<f32> = mean.iter().map(|&m| (m / count.max(1) as f64) as f32).collect();
     let (mut fg, mut bg) = (Vec::new(), Vec::new());
     for img in images {
-        let d: Vec<f32> = img.cells.chunks(dim.max(1)).map(|f| d2(f, &mean)).collect();
+        let d: Vec<f32> = img
+            .cells
+            .chunks(dim.max(1))
+            .enumerate()
+            .map(|(c, f)| if img.inside(c) { d2(f, &mean) } else { 0.0 })
+            .collect();
         let max = d.iter().copied().fold(0f32, f32::max).max(1e-12);
         for (c, &dc) in d.iter().enumerate() {
+            if !img.inside(c) {
+                continue;
+            }
             let salient = img.saliency.is_none_or(|s| s[c] >= cfg.candidate_saliency);
             let set = if dc / max < cfg.candidate && salient { &mut fg } else { &mut bg };
             set.extend_from_slice(&img.cells[c * dim..(c + 1) * dim]);
@@ -109,7 +127,12 @@ pub fn cosegment(images: &[CellFeatures<'_>], cfg: &CosegConfig) -> (Vec<CellFor
         .map(|img| {
             let mut is_fg = Vec::with_capacity(img.h * img.w);
             let mut score = Vec::with_capacity(img.h * img.w);
-            for f in img.cells.chunks(dim.max(1)) {
+            for (c, f) in img.cells.chunks(dim.max(1)).enumerate() {
+                if !img.inside(c) {
+                    is_fg.push(0.0);
+                    score.push(0.0);
+                    continue;
+                }
                 let df = if fg_km.k() > 0 { fg_km.assign(f).1 } else { f32::INFINITY };
                 let db = if bg_km.k() > 0 { bg_km.assign(f).1 } else { f32::INFINITY };
                 is_fg.push(if df < db { 1.0 } else { 0.0 });
@@ -165,8 +188,11 @@ mod tests {
             truth.push(t);
             sal.push(s);
         }
-        let imgs: Vec<CellFeatures<'_>> =
-            data.iter().zip(&sal).map(|(c, s)| CellFeatures { h, w, dim, cells: c, saliency: Some(s) }).collect();
+        let imgs: Vec<CellFeatures<'_>> = data
+            .iter()
+            .zip(&sal)
+            .map(|(c, s)| CellFeatures { h, w, dim, cells: c, saliency: Some(s), in_frame: None })
+            .collect();
         let (fg, _, _) = cosegment(&imgs, &CosegConfig::default());
         for (got, want) in fg.iter().zip(&truth) {
             assert_eq!(&got.is_fg, want);

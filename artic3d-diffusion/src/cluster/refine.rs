@@ -25,13 +25,29 @@ impl Default for RefineConfig {
 /// Bilinear upsampling of an `h × w` cell map to `height × width` pixels (cell `(i, j)`
 /// centred on pixel `((j + ½)·W/w, (i + ½)·H/h)`, edges clamped).
 pub fn upsample_cells(cells: &[f32], h: usize, w: usize, width: usize, height: usize) -> Vec<f32> {
+    upsample_cells_in(cells, h, w, [0.0, 0.0, width as f32, height as f32], width, height)
+}
+
+/// [`upsample_cells`] for a grid over the box `[x0, y0, x1, y1]` of the image (pixels):
+/// cell `(i, j)` centred on `(x0 + (j + ½)·(x1 − x0)/w, y0 + (i + ½)·(y1 − y0)/h)`; pixels
+/// outside the box get 0.
+pub fn upsample_cells_in(cells: &[f32], h: usize, w: usize, extent: [f32; 4], width: usize, height: usize) -> Vec<f32> {
     let mut out = vec![0f32; width * height];
     let at = |i: i64, j: i64| cells[(i.clamp(0, h as i64 - 1) as usize) * w + j.clamp(0, w as i64 - 1) as usize];
+    let [x0, y0, x1, y1] = extent;
     for y in 0..height {
-        let sy = (y as f32 + 0.5) * h as f32 / height as f32 - 0.5;
+        let py = y as f32 + 0.5;
+        if py < y0 || py >= y1 {
+            continue;
+        }
+        let sy = (py - y0) * h as f32 / (y1 - y0) - 0.5;
         let (iy, fy) = (sy.floor() as i64, sy - sy.floor());
         for x in 0..width {
-            let sx = (x as f32 + 0.5) * w as f32 / width as f32 - 0.5;
+            let px = x as f32 + 0.5;
+            if px < x0 || px >= x1 {
+                continue;
+            }
+            let sx = (px - x0) * w as f32 / (x1 - x0) - 0.5;
             let (ix, fx) = (sx.floor() as i64, sx - sx.floor());
             let top = at(iy, ix) * (1.0 - fx) + at(iy, ix + 1) * fx;
             let bot = at(iy + 1, ix) * (1.0 - fx) + at(iy + 1, ix + 1) * fx;
@@ -90,9 +106,25 @@ pub fn refine_foreground(
     height: usize,
     cfg: &RefineConfig,
 ) -> Vec<f32> {
-    let up = upsample_cells(score, h, w, width, height);
+    refine_foreground_in(score, h, w, [0.0, 0.0, width as f32, height as f32], rgb, width, height, cfg)
+}
+
+/// [`refine_foreground`] for a cell grid over the box `extent` = `[x0, y0, x1, y1]` of the
+/// image ([`upsample_cells_in`]; pixels outside the box are background).
+#[allow(clippy::too_many_arguments)]
+pub fn refine_foreground_in(
+    score: &[f32],
+    h: usize,
+    w: usize,
+    extent: [f32; 4],
+    rgb: &[f32],
+    width: usize,
+    height: usize,
+    cfg: &RefineConfig,
+) -> Vec<f32> {
+    let up = upsample_cells_in(score, h, w, extent, width, height);
     let guide: Vec<f32> = rgb.chunks(3).map(|c| 0.299 * c[0] + 0.587 * c[1] + 0.114 * c[2]).collect();
-    let cell = (width as f32 / w as f32).max(height as f32 / h as f32);
+    let cell = ((extent[2] - extent[0]) / w as f32).max((extent[3] - extent[1]) / h as f32);
     let r = ((cfg.radius_cells * cell).round() as usize).max(1);
     let q = guided_filter(&guide, &up, width, height, r, cfg.eps);
     q.iter().map(|&v| if v > 0.5 { 1.0 } else { 0.0 }).collect()
