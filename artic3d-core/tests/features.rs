@@ -103,3 +103,61 @@ fn clusters_and_pca_features_on_the_crop_grids() {
     let present: usize = g.centres.iter().flatten().filter(|c| c[2] > 0.0).count();
     assert!(present as f64 >= 0.7 * (8 * g.centres.len()) as f64, "{present} cluster appearances");
 }
+
+/// A photo cut so the animal leaves the frame: clusters that reach the cut are no part-centre
+/// targets (their visible centre is not theirs); the others stay targets.
+#[test]
+fn part_centres_past_the_edge_are_not_targets() {
+    let Some(set) = fox_dev_set("clean") else { return };
+    let whole = standin_set(&set, 8, true);
+    // The left 40 % of every photo cut away (and its features: the maps are over the photo).
+    let cut_images: Vec<_> = whole
+        .iter()
+        .map(|img| {
+            let (w, h) = (img.width as usize, img.height as usize);
+            let x0 = w * 2 / 5;
+            let keep = |v: &[f32], ch: usize| -> Vec<f32> {
+                (0..h).flat_map(|y| v[(y * w + x0) * ch..(y * w + w) * ch].to_vec()).collect()
+            };
+            artic3d_core::InputImage {
+                name: img.name.clone(),
+                rgb: keep(&img.rgb, 3),
+                mask: keep(&img.mask, 1),
+                width: (w - x0) as u32,
+                height: h as u32,
+            }
+        })
+        .collect();
+    let maps: Vec<_> = whole
+        .features()
+        .unwrap()
+        .iter()
+        .map(|m| {
+            let mut m = m.clone();
+            // The same cells, now over a box starting left of the cut photo.
+            let x0 = -(f64::from(whole.images()[0].width) * 0.4) as f32;
+            m.bbox = Some([x0, 0.0, x0 + whole.images()[0].width as f32, whole.images()[0].height as f32]);
+            m
+        })
+        .collect();
+    let cut = ImageSet::new(cut_images).unwrap().with_features(maps).unwrap();
+    let cfg = SemanticsConfig::default();
+    let dev = candle_core::Device::Cpu;
+    let (a, b) = (
+        Observations::with_semantics(&whole, 128, 1.25, 64, &cfg, &dev).unwrap(),
+        Observations::with_semantics(&cut, 128, 1.25, 64, &cfg, &dev).unwrap(),
+    );
+    let hidden = |o: &Observations| -> usize {
+        o.grid.centres.iter().flatten().filter(|c| c[2] == 0.0 && (c[0] > 0.0 || c[1] > 0.0)).count()
+    };
+    let targets = |o: &Observations| o.grid.centres.iter().flatten().filter(|c| c[2] > 0.0).count();
+    eprintln!(
+        "truncated clusters: whole {} cut {}; targets whole {} cut {}",
+        hidden(&a),
+        hidden(&b),
+        targets(&a),
+        targets(&b)
+    );
+    assert!(hidden(&b) > hidden(&a), "cutting the photos hides clusters at the cut");
+    assert!(targets(&b) > 0, "clusters away from the cut stay targets");
+}

@@ -86,21 +86,32 @@ pub fn fill_semantic_grid(
         .zip(&grid.masks)
         .map(|(f, m)| f.chunks(dim).zip(m).map(|(c, &m)| if m > 0.0 { km.assign(c).0 as u8 + 1 } else { 0 }).collect())
         .collect();
+    // A cluster with a cell beside an unknown one (past the photo's edge or the map's box)
+    // may go on out of sight: its visible centre is not its centre, so it is not a target.
     grid.centres = grid
         .labels
         .iter()
-        .map(|labels| {
+        .zip(&sampled)
+        .map(|(labels, cells)| {
             let mut sum = vec![[0f64; 3]; k];
+            let mut cut = vec![false; k];
             for (p, &l) in labels.iter().enumerate() {
                 if l > 0 {
                     let s = &mut sum[l as usize - 1];
                     s[0] += ((p % hw) as f64 + 0.5) / hw as f64;
                     s[1] += ((p / hw) as f64 + 0.5) / hw as f64;
                     s[2] += 1.0;
+                    if neighbours4(p, hw, hw).any(|q| cells[q].is_none()) {
+                        cut[l as usize - 1] = true;
+                    }
                 }
             }
             sum.iter()
-                .map(|s| if s[2] > 0.0 { [(s[0] / s[2]) as f32, (s[1] / s[2]) as f32, 1.0] } else { [0.0; 3] })
+                .zip(&cut)
+                .map(|(s, &cut)| match s[2] > 0.0 {
+                    true => [(s[0] / s[2]) as f32, (s[1] / s[2]) as f32, if cut { 0.0 } else { 1.0 }],
+                    false => [0.0; 3],
+                })
                 .collect()
         })
         .collect();
