@@ -212,6 +212,12 @@ pub struct AzimuthSearch {
     /// consensus costs against its silhouette IoU (score = IoU − weight × disagreement /
     /// mean disagreement); this is what makes head/tail and front/hind swaps lose.
     pub feature_weight: f64,
+    /// Before the last joint stage, with the shape known, every photo's pose is tried again
+    /// as it is, head/tail swapped and depth-reversed (a short pose stage each), and a photo
+    /// moves when another hypothesis scores better by more than this (IoU units); negative
+    /// (the default) turns the revisit off: at 0.02 it cost the Fox dev noisy sets 0.5 and
+    /// 7.5 PCK points (`docs/notes/hard-photos.md`). Runs only after a search.
+    pub revisit_margin: f64,
 }
 
 impl Default for AzimuthSearch {
@@ -224,6 +230,7 @@ impl Default for AzimuthSearch {
             sil: 0.1,
             perspective_distances: vec![3.0, 6.0],
             feature_weight: 0.1,
+            revisit_margin: -1.0,
         }
     }
 }

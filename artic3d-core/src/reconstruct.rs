@@ -13,7 +13,9 @@ use crate::job::Job;
 use crate::model::ArticulatedModel;
 use crate::stages::consensus::{PartDescriptors, consensus, describe_parts};
 use crate::stages::search::search_initial_pose;
-use crate::stages::{Hooks, InstanceDetail, RunContext, StageReport, Subject, refine_instance, run_stage};
+use crate::stages::{
+    Hooks, InstanceDetail, RunContext, StageReport, Subject, refine_instance, revisit_poses, run_stage,
+};
 
 /// The result of [`reconstruct`]: the optimised model, the observations it was fitted to,
 /// and the per-stage reports.
@@ -136,7 +138,19 @@ pub fn reconstruct_with_prior(
     let subject = Subject::Collection { ids: &ids, images: &ids };
     let ctx = RunContext { obs: &obs, faces_per_pixel: cfg.faces_per_pixel, reg_level: cfg.reg_level, hooks, prior };
     let searched = progress.searched;
+    let last = cfg.joint_stages.len().saturating_sub(1);
     for (si, stage) in cfg.joint_stages.iter().enumerate().skip(progress.joint_stages_done) {
+        if si == last && si > 0 && searched && n > 1 && cfg.azimuth_search.revisit_margin >= 0.0 {
+            let r = revisit_poses(&mut model, cfg, &ctx, &mut rng, cfg.azimuth_search.revisit_margin)?;
+            progress.stages.extend(r.reports);
+            // Which photos moved, and to which hypothesis (1 head/tail, 2 twin, 3 both).
+            let mut moved = StageReport { name: "revisit".into(), ..Default::default() };
+            for (i, &h) in r.chosen.iter().enumerate().filter(|(_, h)| **h > 0) {
+                moved.last.insert(obs.names[i].clone(), h as f64);
+            }
+            moved.first.insert("moved".into(), moved.last.len() as f64);
+            progress.stages.push(moved);
+        }
         // The search has run the global stage on the chosen hypotheses already (without
         // the semantic terms, so with features it runs again).
         if !(si == 0 && searched && obs.grid.dim == 0 && stage.iters <= cfg.azimuth_search.iters) {

@@ -147,3 +147,55 @@ fn fits_silhouettes_and_recovers_limb_poses() {
     assert!(swing_errors.iter().all(|&e| e < 15.0), "limb swing errors: {swing_errors:?}");
     assert!(errors.iter().all(|&e| e < 40.0), "limb direction errors: {errors:?}");
 }
+
+/// With the search (no azimuths given) and the pose revisit on, the revisit's four pose
+/// stages and its record are in the report, a photo moves only to a hypothesis that scored
+/// better, and the fit still holds.
+#[test]
+fn the_pose_revisit_runs_after_a_search_and_keeps_the_fit() {
+    let dev = Device::Cpu;
+    let (n, size) = (3, 96);
+    let az = vec![1.3, 1.7, 1.9];
+    let sk = synthetic_quadruped(az.clone());
+    let nb = sk.num_bones();
+    let gt = ArticulatedModel::new(&sk, n, &az, 1.0, 1, &dev).unwrap();
+    gt.instances.bone_rot.set(&Tensor::from_vec(gt_pose(n, nb), (n, nb, 3), &dev).unwrap()).unwrap();
+    let ids: Vec<usize> = (0..n).collect();
+    let masks = render_masks(&gt, &ids, 2, false, size).unwrap();
+    let inputs: Vec<InputImage> = masks
+        .iter()
+        .enumerate()
+        .map(|(i, m)| InputImage {
+            name: format!("{i:04}"),
+            rgb: m.iter().flat_map(|&v| [v * 0.8, v * 0.5, v * 0.2]).collect(),
+            mask: m.clone(),
+            width: size as u32,
+            height: size as u32,
+        })
+        .collect();
+    let mut cfg = ReconstructConfig { size, faces_per_pixel: 8, feature_grid: 32, ..ReconstructConfig::fast() };
+    for st in &mut cfg.joint_stages {
+        st.iters = st.iters.min(20);
+    }
+    cfg.joint_stages.truncate(3);
+    cfg.instance_stages.clear();
+    cfg.azimuth_search.iters = 10;
+    cfg.azimuth_search.size = 64;
+    cfg.azimuth_search.candidates = 4;
+    cfg.azimuth_search.revisit_margin = 0.0;
+    let mut no_azimuth = sk.clone();
+    no_azimuth.azimuth.clear();
+    let inputs = artic3d_core::ImageSet::new(inputs).unwrap();
+    let rec = reconstruct(&inputs, &no_azimuth, &cfg, 0, &dev, Default::default()).unwrap();
+    let names: Vec<&str> = rec.stages.iter().map(|s| s.name.as_str()).collect();
+    for h in 0..4 {
+        assert!(names.contains(&format!("revisit {h}").as_str()), "{names:?}");
+    }
+    let record = rec.stages.iter().find(|s| s.name == "revisit").expect("the revisit's record");
+    assert_eq!(record.first["moved"] as usize, record.last.len());
+    assert!(record.last.values().all(|&h| (1.0..=3.0).contains(&h)), "{:?}", record.last);
+    let fit = render_masks(&rec.model, &ids, 2, false, size).unwrap();
+    let ious: Vec<f64> = (0..n).map(|i| mask_iou(&fit[i], &rec.obs.mask_values[i])).collect();
+    eprintln!("IoU per image after the revisit: {ious:.3?}; moved {:?}", record.last);
+    assert!(ious.iter().all(|&v| v >= 0.7), "IoU below 0.7: {ious:?}");
+}

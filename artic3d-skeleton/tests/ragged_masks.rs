@@ -22,18 +22,27 @@ fn run(masks: &[LabelMask], clusters: bool) -> Result<(String, Shape), String> {
 /// Runs every degradation of a set, prints a table, and returns the failures.
 fn check_set(what: &str, clusters: bool, set: impl Fn(Degradation) -> Vec<LabelMask>) -> Vec<String> {
     let mut failures = Vec::new();
-    eprintln!("{what}: degradation | reference | joints | leaves | paired legs | head and tail");
+    eprintln!(
+        "{what}: degradation | reference | joints | leaves | paired legs | head and tail | leg / spine / end bones | complete"
+    );
     for d in Degradation::ALL {
         match run(&set(d), clusters) {
             Ok((r, s)) => {
                 eprintln!(
-                    "{what}: {} | {r} | {} | {} | {} | {}",
+                    "{what}: {} | {r} | {} | {} | {} | {} | {} / {} / {} | {}",
                     d.name(),
                     s.joints,
                     s.leaves,
                     s.paired_legs,
-                    s.head_and_tail
+                    s.head_and_tail,
+                    s.leg_bones,
+                    s.spine_bones,
+                    s.end_bones,
+                    s.is_complete_quadruped()
                 );
+                // What the method needs of a quadruped beyond this (a spine of two bones or
+                // more, no spur: `is_complete_quadruped`) is printed, not yet required: today's
+                // discovery gives a one-bone torso (docs/notes/hard-photos.md).
                 if !s.is_quadruped() {
                     failures.push(format!("{what}, {}: {s:?} (reference {r})", d.name()));
                 }

@@ -84,7 +84,7 @@ pub(crate) struct Consensus {
 }
 
 /// `Σ_b w_b ‖f_b − ψ_b‖² / Σ_b w_b` over the parts ψ knows.
-fn disagreement(h: &PartDescriptors, psi: &[f32], known: &[bool], d: usize) -> f32 {
+pub(crate) fn disagreement(h: &PartDescriptors, psi: &[f32], known: &[bool], d: usize) -> f32 {
     let (mut num, mut den) = (0f32, 0f32);
     for (b, &kn) in known.iter().enumerate() {
         if kn && h.weights[b] > 0.0 {

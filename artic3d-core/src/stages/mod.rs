@@ -10,6 +10,7 @@
 pub(crate) mod consensus;
 mod instance;
 mod report;
+mod revisit;
 mod runner;
 pub(crate) mod search;
 pub(crate) mod step;
@@ -18,6 +19,7 @@ mod terms;
 
 pub use instance::refine_instance;
 pub use report::{Hooks, Progress, StageReport};
+pub(crate) use revisit::revisit_poses;
 pub use runner::{recentre_rest_pose, run_stage};
 pub use step::Step;
 pub use subject::{InstanceDetail, RunContext, Subject};

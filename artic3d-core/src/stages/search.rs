@@ -38,8 +38,24 @@ pub(crate) struct ParamValues {
     bone: Vec<Vec<Vec<f32>>>,
 }
 
+/// Hypothesis `h` (0–3) of a global rotation `r` = (roll, tilt, azimuth): as found (0),
+/// head and tail swapped (1: azimuth + 180°, tilt negated), and the depth-reversed twins of
+/// both (2, 3: `(g0, −g1, π − g2)`, the same orthographic silhouette, near and far swapped).
+pub(crate) fn hypothesis_rotation(r: &[f32], h: usize) -> Vec<f32> {
+    let mut r = r.to_vec();
+    if h % 2 == 1 {
+        r[2] += std::f32::consts::PI;
+        r[1] = -r[1];
+    }
+    if h >= 2 {
+        r[1] = -r[1];
+        r[2] = std::f32::consts::PI - r[2];
+    }
+    r
+}
+
 impl ParamValues {
-    fn read(p: &InstanceParams) -> Result<Self> {
+    pub(crate) fn read(p: &InstanceParams) -> Result<Self> {
         Ok(Self {
             rot: p.global_rot.as_tensor().to_vec2()?,
             trans: p.global_trans.as_tensor().to_vec2()?,
@@ -55,6 +71,19 @@ impl ParamValues {
             scale: ids.iter().map(|&i| self.scale[i].clone()).collect(),
             bone: ids.iter().map(|&i| self.bone[i].clone()).collect(),
         }
+    }
+
+    /// The global rotations, one row per instance.
+    pub(crate) fn rot_mut(&mut self) -> &mut [Vec<f32>] {
+        &mut self.rot
+    }
+
+    /// Instance `i` takes `other`'s values of instance `i`.
+    pub(crate) fn set_instance(&mut self, i: usize, other: &Self) {
+        self.rot[i].clone_from(&other.rot[i]);
+        self.trans[i].clone_from(&other.trans[i]);
+        self.scale[i].clone_from(&other.scale[i]);
+        self.bone[i].clone_from(&other.bone[i]);
     }
 
     pub(crate) fn copy_into(&self, p: &InstanceParams) -> Result<()> {
@@ -135,15 +164,7 @@ pub(crate) fn search_initial_pose(job: &Job<'_>, semantic: &FeatureGrid) -> Resu
     let chosen: Vec<usize> = best.iter().flat_map(|&(b, _)| [b; H]).collect();
     let mut hyp = values.select(&chosen);
     for (k, r) in hyp.rot.iter_mut().enumerate() {
-        let h = k % H;
-        if h % 2 == 1 {
-            r[2] += std::f32::consts::PI;
-            r[1] = -r[1];
-        }
-        if h >= 2 {
-            r[1] = -r[1];
-            r[2] = std::f32::consts::PI - r[2];
-        }
+        *r = hypothesis_rotation(r, k % H);
     }
     let cameras: Vec<Option<f64>> = match cfg.camera_distance {
         Some(d) if d > 0.0 => vec![Some(d)],
