@@ -23,6 +23,22 @@ fn gt_pose(n: usize, nb: usize) -> Vec<f32> {
     v
 }
 
+/// The rendered silhouettes as photos (a fox colour on black) with their masks.
+fn silhouette_photos(masks: &[Vec<f32>], size: usize) -> artic3d_core::ImageSet {
+    let images = masks
+        .iter()
+        .enumerate()
+        .map(|(i, m)| InputImage {
+            name: format!("{i:04}"),
+            rgb: m.iter().flat_map(|&v| [v * 0.8, v * 0.5, v * 0.2]).collect(),
+            mask: m.clone(),
+            width: size as u32,
+            height: size as u32,
+        })
+        .collect();
+    artic3d_core::ImageSet::new(images).unwrap()
+}
+
 fn bone_dirs(model: &ArticulatedModel, theta: &Tensor) -> Vec<Vec<[f32; 3]>> {
     let (j, _) = model.kinematics(theta).unwrap();
     let j = j.to_vec3::<f32>().unwrap();
@@ -57,17 +73,7 @@ fn fits_silhouettes_and_recovers_limb_poses() {
         .unwrap();
     let ids: Vec<usize> = (0..n).collect();
     let masks = render_masks(&gt, &ids, 2, false, size).unwrap();
-    let inputs: Vec<InputImage> = masks
-        .iter()
-        .enumerate()
-        .map(|(i, m)| InputImage {
-            name: format!("{i:04}"),
-            rgb: m.iter().flat_map(|&v| [v * 0.8, v * 0.5, v * 0.2]).collect(),
-            mask: m.clone(),
-            width: size as u32,
-            height: size as u32,
-        })
-        .collect();
+    let inputs = silhouette_photos(&masks, size);
     let mut w = LossWeights::of(&[
         (Loss::Feat, 1.0),
         (Loss::Sil, 0.3),
@@ -119,7 +125,6 @@ fn fits_silhouettes_and_recovers_limb_poses() {
         joint_stages: stages,
         ..ReconstructConfig::fast()
     };
-    let inputs = artic3d_core::ImageSet::new(inputs).unwrap();
     let rec = reconstruct(&inputs, &sk, &cfg, 0, &dev, Default::default()).unwrap();
     let fit = render_masks(&rec.model, &ids, 2, false, size).unwrap();
     let ious: Vec<f64> = (0..n).map(|i| mask_iou(&fit[i], &rec.obs.mask_values[i])).collect();
@@ -162,17 +167,7 @@ fn the_pose_revisit_runs_after_a_search_and_keeps_the_fit() {
     gt.instances.bone_rot.set(&Tensor::from_vec(gt_pose(n, nb), (n, nb, 3), &dev).unwrap()).unwrap();
     let ids: Vec<usize> = (0..n).collect();
     let masks = render_masks(&gt, &ids, 2, false, size).unwrap();
-    let inputs: Vec<InputImage> = masks
-        .iter()
-        .enumerate()
-        .map(|(i, m)| InputImage {
-            name: format!("{i:04}"),
-            rgb: m.iter().flat_map(|&v| [v * 0.8, v * 0.5, v * 0.2]).collect(),
-            mask: m.clone(),
-            width: size as u32,
-            height: size as u32,
-        })
-        .collect();
+    let inputs = silhouette_photos(&masks, size);
     let mut cfg = ReconstructConfig { size, faces_per_pixel: 8, feature_grid: 32, ..ReconstructConfig::fast() };
     for st in &mut cfg.joint_stages {
         st.iters = st.iters.min(20);
@@ -185,7 +180,6 @@ fn the_pose_revisit_runs_after_a_search_and_keeps_the_fit() {
     cfg.azimuth_search.revisit_margin = 0.0;
     let mut no_azimuth = sk.clone();
     no_azimuth.azimuth.clear();
-    let inputs = artic3d_core::ImageSet::new(inputs).unwrap();
     let rec = reconstruct(&inputs, &no_azimuth, &cfg, 0, &dev, Default::default()).unwrap();
     let names: Vec<&str> = rec.stages.iter().map(|s| s.name.as_str()).collect();
     for h in 0..4 {
