@@ -228,6 +228,37 @@ impl Skeleton {
             .collect()
     }
 
+    /// Splits bone `b` at its midpoint: a new joint there (index `b + 1`, later joints move
+    /// up by one) becomes the parent of the bone's old child. Both halves keep the bone's
+    /// cluster and length code and double its radius code (clipped to 1.5), so the two parts
+    /// are as thick as the one was and as long together; the new joint is named
+    /// `"{child}_mid"` when joints are named. Returns the new joint's index.
+    ///
+    /// # Panics
+    /// When `b` is not a bone of the skeleton.
+    pub fn split_bone(&mut self, b: usize) -> usize {
+        assert!(b < self.num_bones(), "bone {b} of {}", self.num_bones());
+        let (p, c) = self.bone_joints(b);
+        let mid: [f64; 3] = std::array::from_fn(|k| (self.joints[p][k] + self.joints[c][k]) / 2.0);
+        let shift = |j: usize| if j >= c { j + 1 } else { j };
+        let mut parents: Vec<usize> = self.parents.iter().map(|&q| shift(q)).collect();
+        parents[c] = c; // the old child now hangs from the new joint (inserted at `c`)
+        parents.insert(c, p);
+        parents[0] = 0;
+        self.parents = parents;
+        self.joints.insert(c, mid);
+        let xz = (2.0 * self.part_scale_xz[b]).min(1.5);
+        self.part_scale_xz[b] = xz;
+        self.part_scale_xz.insert(b, xz);
+        self.part_scale_y.insert(b, self.part_scale_y[b]);
+        self.part_clusters.insert(b, self.part_clusters[b]);
+        if let Some(names) = &mut self.joint_names {
+            let name = format!("{}_mid", names[c]);
+            names.insert(c, name);
+        }
+        c
+    }
+
     /// The joint index named `name`, if joint names are present.
     pub fn joint_index(&self, name: &str) -> Option<usize> {
         self.joint_names.as_ref()?.iter().position(|n| n == name)

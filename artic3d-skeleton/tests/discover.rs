@@ -47,10 +47,13 @@ fn plus_shape_has_four_leaves_and_symmetric_pairs() {
     check_order(&d.skeleton.parents);
     // Opposite arms point opposite ways, so none pair without clusters...
     assert!(d.skeleton.symmetric_bone_pairs().is_empty());
-    // ...but with one cluster for every pixel the reference rule pairs arms of equal length.
+    // ...but with one cluster for every pixel the reference rule pairs arms of equal length;
+    // paired limbs get two bones each (split at their midpoints), so two pairs of arms are
+    // four pairs of bones.
     let m = LabelMask::from_fn("plus", 200, 200, |x, y| h(x, y) || v(x, y));
     let d = discover(&[m], true, None, &cfg_plain()).unwrap();
-    assert_eq!(d.skeleton.symmetric_bone_pairs().len(), 2, "{:?}", d.skeleton.joints);
+    assert_eq!(d.skeleton.symmetric_bone_pairs().len(), 4, "{:?}", d.skeleton.joints);
+    assert_eq!(d.skeleton.num_joints(), 9);
 }
 
 fn quadruped(x: usize, y: usize) -> bool {

@@ -99,3 +99,33 @@ fn rest_alignment_points_the_sphere_axis_down_the_bone() {
         }
     }
 }
+
+#[test]
+fn splitting_a_bone_inserts_its_midpoint() {
+    let s = quadruped();
+    for b in 0..s.num_bones() {
+        let mut t = s.clone();
+        let (p, c) = s.bone_joints(b);
+        let m = t.split_bone(b);
+        t.validate().unwrap();
+        assert_eq!((m, t.num_joints()), (c, s.num_joints() + 1));
+        let mid: Vec<f64> = (0..3).map(|k| (s.joints[p][k] + s.joints[c][k]) / 2.0).collect();
+        assert_eq!(t.joints[m].to_vec(), mid);
+        assert_eq!((t.parents[m], t.parents[m + 1]), (p, m), "bone {b}");
+        // Every other joint keeps its position and its parent (renumbered).
+        let new = |j: usize| if j >= c { j + 1 } else { j };
+        for j in (1..s.num_joints()).filter(|&j| j != c) {
+            assert_eq!(t.joints[new(j)], s.joints[j]);
+            assert_eq!(t.parents[new(j)], new(s.parents[j]));
+        }
+        // Both halves point the way the bone did and are as thick as it was.
+        let (ra, rb) = (t.rest_alignment(), s.rest_alignment());
+        for half in [b, b + 1] {
+            for (x, y) in ra[half].iter().flatten().zip(rb[b].iter().flatten()) {
+                assert!((x - y).abs() < 1e-12, "bone {b}, half {half}");
+            }
+        }
+        assert_eq!(t.part_scale_xz[b], (2.0 * s.part_scale_xz[b]).min(1.5));
+        assert_eq!(t.part_clusters[b], s.part_clusters[b]);
+    }
+}

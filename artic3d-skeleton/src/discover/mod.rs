@@ -17,6 +17,7 @@
 //! assert!(!d.skeleton.symmetric_bone_pairs().is_empty());
 //! ```
 
+mod complete;
 pub mod config;
 pub mod edt;
 pub mod graph;
@@ -146,8 +147,9 @@ pub fn discover(
     };
     let side_view = lay.layouts[reference].azimuth.abs() >= std::f64::consts::FRAC_PI_4;
     let ref_mask = lay.normalised[reference].clone();
-    let (mut skeleton, joint_sources) =
+    let (mut skeleton, mut joint_sources) =
         lift::lift(&sk2d, clusters.then_some(ref_mask.labels.as_slice()), side_view, cfg)?;
+    complete::complete_quadruped(&mut skeleton, &mut joint_sources);
     skeleton.azimuth = lay.layouts.iter().map(|l| l.azimuth).collect();
     skeleton.image_names = Some(masks.iter().map(|m| m.name.clone()).collect());
     Ok(Discovery {
