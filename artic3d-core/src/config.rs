@@ -215,8 +215,8 @@ pub struct AzimuthSearch {
     /// Before the last joint stage, with the shape known, every photo's pose is tried again
     /// as it is, head/tail swapped and depth-reversed (a short pose stage each), and a photo
     /// moves when another hypothesis scores better by more than this (IoU units); negative
-    /// (the default) turns the revisit off: at 0.02 it cost the Fox dev noisy sets 0.5 and
-    /// 7.5 PCK points (`docs/notes/hard-photos.md`). Runs only after a search.
+    /// (the default) turns the revisit off: at 0.02 it cost the Fox dev noisy pairs 0.5 and
+    /// 1.1 PCK points (`docs/notes/hard-photos.md`). Runs only after a search.
     pub revisit_margin: f64,
 }
 

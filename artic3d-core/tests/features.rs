@@ -104,8 +104,8 @@ fn clusters_and_pca_features_on_the_crop_grids() {
     assert!(present as f64 >= 0.7 * (8 * g.centres.len()) as f64, "{present} cluster appearances");
 }
 
-/// A photo cut so the animal leaves the frame: clusters that reach the cut are no part-centre
-/// targets (their visible centre is not theirs); the others stay targets.
+/// A photo cut so the animal leaves the frame: with `truncated_parts`, clusters that reach the
+/// cut are no part-centre targets (their visible centre is not theirs); the others stay.
 #[test]
 fn part_centres_past_the_edge_are_not_targets() {
     let Some(set) = fox_dev_set("clean") else { return };
@@ -141,7 +141,7 @@ fn part_centres_past_the_edge_are_not_targets() {
         })
         .collect();
     let cut = ImageSet::new(cut_images).unwrap().with_features(maps).unwrap();
-    let cfg = SemanticsConfig::default();
+    let cfg = SemanticsConfig { truncated_parts: true, ..SemanticsConfig::default() };
     let dev = candle_core::Device::Cpu;
     let (a, b) = (
         Observations::with_semantics(&whole, 128, 1.25, 64, &cfg, &dev).unwrap(),
@@ -160,4 +160,7 @@ fn part_centres_past_the_edge_are_not_targets() {
     );
     assert!(hidden(&b) > hidden(&a), "cutting the photos hides clusters at the cut");
     assert!(targets(&b) > 0, "clusters away from the cut stay targets");
+    // Off (the default), every present cluster stays a target.
+    let off = Observations::with_semantics(&cut, 128, 1.25, 64, &SemanticsConfig::default(), &dev).unwrap();
+    assert_eq!(hidden(&off), 0);
 }

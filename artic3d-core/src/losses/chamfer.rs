@@ -143,6 +143,9 @@ pub struct FeatureGrid {
     /// `[N][hw·hw]` 1 where the cell lies inside the photo, 0 past its edge (empty: all
     /// inside). Surface points over cells outside the photo cost nothing.
     pub in_frame: Vec<Vec<f32>>,
+    /// Whether the chamfer with descriptors treats cells outside the photo as unknown too
+    /// ([`crate::SemanticsConfig::truncated_parts`]); the mask-only chamfer always does.
+    pub truncated_parts: bool,
 }
 
 impl FeatureGrid {
@@ -151,7 +154,17 @@ impl FeatureGrid {
         let features = masks.iter().map(|_| Vec::new()).collect();
         let labels = masks.iter().map(|_| Vec::new()).collect();
         let centres = masks.iter().map(|_| Vec::new()).collect();
-        Self { hw, dim: 0, masks, features, labels, centroids: Vec::new(), centres, in_frame: Vec::new() }
+        Self {
+            hw,
+            dim: 0,
+            masks,
+            features,
+            labels,
+            centroids: Vec::new(),
+            centres,
+            in_frame: Vec::new(),
+            truncated_parts: false,
+        }
     }
 
     /// Number of part clusters (0 without features).
@@ -215,7 +228,8 @@ pub fn feature_loss(
             let frame = grid.in_frame.get(img).filter(|f| f.len() == p_count);
             if d > 0 {
                 let psi = |b: usize| &part_feats[b * d..(b + 1) * d];
-                return semantic_pairs(uvb, m, phi, d, &psi, verts_per_part, hw, w, frame.map(Vec::as_slice));
+                let frame = frame.filter(|_| grid.truncated_parts).map(Vec::as_slice);
+                return semantic_pairs(uvb, m, phi, d, &psi, verts_per_part, hw, w, frame);
             }
             let vval = |p: usize| if m[p] > 0.0 || frame.is_some_and(|f| f[p] < 0.5) { 1.0f32 } else { 0.0 };
             let fg: Vec<usize> = (0..p_count).filter(|&p| m[p] > 0.0).collect();
@@ -305,7 +319,7 @@ mod tests {
     /// The loss by comparing every cell with every vertex (spec §8.1 literally); a cell
     /// outside the photo costs a vertex only its distance.
     fn brute_force(grid: &FeatureGrid, psi: &[f32], uv: &[f32], vpp: usize, w: f32) -> f64 {
-        let outside = |p: usize| grid.in_frame.first().is_some_and(|f| f[p] < 0.5);
+        let outside = |p: usize| grid.truncated_parts && grid.in_frame.first().is_some_and(|f| f[p] < 0.5);
         let (hw, d) = (grid.hw, grid.dim);
         let n = uv.len() / 2;
         let q = |p: usize| {
@@ -342,8 +356,9 @@ mod tests {
     }
 
     /// Cells past the photo's edge (the two right columns, the top row) take any vertex at
-    /// no cost beyond its distance, with features and without: the indexed search equals the
-    /// brute force, and a vertex moved onto such a cell costs less than on a background cell.
+    /// no cost beyond its distance, with features (`truncated_parts`) and without: the
+    /// indexed search equals the brute force, and a vertex moved onto such a cell costs less
+    /// than on a background cell.
     #[test]
     fn cells_outside_the_photo_cost_only_distance() {
         for seed in 0..10 {
@@ -351,6 +366,7 @@ mod tests {
             let hw = grid.hw;
             grid.in_frame =
                 vec![(0..hw * hw).map(|p| if p % hw >= hw - 2 || p / hw == 0 { 0.0 } else { 1.0 }).collect()];
+            grid.truncated_parts = true;
             for w in [1.0f32, 2.0] {
                 let t = Tensor::from_vec(uv.clone(), (1, n, 2), &Device::Cpu).unwrap();
                 let got = feature_loss(&t, &grid, &[0], &psi, vpp, f64::from(w)).unwrap().to_scalar::<f32>().unwrap();

@@ -23,6 +23,13 @@ pub struct SemanticsConfig {
     /// Keep only the largest blob of an estimated mask, with its interior holes filled (one
     /// animal per photo).
     pub largest_blob: bool,
+    /// Treat parts past the photo's edge as unknown in the semantic terms too: the `feat`
+    /// chamfer with descriptors lets surface points over cells past the edge cost only their
+    /// distance, and a part cluster beside such a cell is no `part_cent` target. Off by
+    /// default: on the Fox dev noisy pairs it moved PCK@0.1 from 32.6 to 32.9 and from 44.3 to
+    /// 37.9 (`docs/notes/hard-photos.md`). The silhouette term, the mask chamfer and every
+    /// IoU treat those pixels as unknown either way.
+    pub truncated_parts: bool,
 }
 
 impl Default for SemanticsConfig {
@@ -33,6 +40,7 @@ impl Default for SemanticsConfig {
             coseg: CosegConfig::default(),
             refine: RefineConfig::default(),
             largest_blob: true,
+            truncated_parts: false,
         }
     }
 }

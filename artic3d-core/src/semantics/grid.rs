@@ -25,6 +25,7 @@ pub fn fill_semantic_grid(
     cfg: &SemanticsConfig,
 ) -> Result<()> {
     let Some(maps) = inputs.features() else { return Ok(()) };
+    grid.truncated_parts = cfg.truncated_parts;
     let hw = grid.hw;
     let raw_dim = maps.first().map_or(0, |m| m.dim);
     let sampled: Vec<Vec<Option<Vec<f32>>>> = maps
@@ -86,8 +87,9 @@ pub fn fill_semantic_grid(
         .zip(&grid.masks)
         .map(|(f, m)| f.chunks(dim).zip(m).map(|(c, &m)| if m > 0.0 { km.assign(c).0 as u8 + 1 } else { 0 }).collect())
         .collect();
-    // A cluster with a cell beside an unknown one (past the photo's edge or the map's box)
-    // may go on out of sight: its visible centre is not its centre, so it is not a target.
+    // With `truncated_parts`, a cluster with a cell beside an unknown one (past the photo's
+    // edge or the map's box) may go on out of sight: its visible centre is not its centre,
+    // so it is not a target.
     grid.centres = grid
         .labels
         .iter()
@@ -101,7 +103,7 @@ pub fn fill_semantic_grid(
                     s[0] += ((p % hw) as f64 + 0.5) / hw as f64;
                     s[1] += ((p / hw) as f64 + 0.5) / hw as f64;
                     s[2] += 1.0;
-                    if neighbours4(p, hw, hw).any(|q| cells[q].is_none()) {
+                    if cfg.truncated_parts && neighbours4(p, hw, hw).any(|q| cells[q].is_none()) {
                         cut[l as usize - 1] = true;
                     }
                 }
