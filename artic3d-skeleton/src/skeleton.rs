@@ -259,6 +259,40 @@ impl Skeleton {
         c
     }
 
+    /// Removes leaf `leaf` and its chain of joints up to (not including) the nearest
+    /// ancestor with another child or the root, renumbering the joints after them; their
+    /// bones go too. Returns the removed joints (old indices, ascending).
+    ///
+    /// # Panics
+    /// When `leaf` is the root or has children.
+    pub fn remove_leaf_chain(&mut self, leaf: usize) -> Vec<usize> {
+        let n = self.num_joints();
+        let mut children = vec![0usize; n];
+        for j in 1..n {
+            children[self.parents[j]] += 1;
+        }
+        assert!(leaf != 0 && leaf < n && children[leaf] == 0, "joint {leaf} is not a leaf");
+        let mut gone = vec![leaf];
+        let mut j = self.parents[leaf];
+        while j != 0 && children[j] == 1 {
+            gone.push(j);
+            j = self.parents[j];
+        }
+        gone.sort_unstable();
+        let keep: Vec<usize> = (0..n).filter(|j| !gone.contains(j)).collect();
+        let new_index = |old: usize| keep.iter().position(|&k| k == old).unwrap_or(0);
+        self.parents = keep.iter().map(|&k| new_index(self.parents[k])).collect();
+        self.joints = keep.iter().map(|&k| self.joints[k]).collect();
+        let bones: Vec<usize> = keep.iter().skip(1).map(|&k| k - 1).collect();
+        self.part_clusters = bones.iter().map(|&b| self.part_clusters[b]).collect();
+        self.part_scale_xz = bones.iter().map(|&b| self.part_scale_xz[b]).collect();
+        self.part_scale_y = bones.iter().map(|&b| self.part_scale_y[b]).collect();
+        if let Some(names) = &mut self.joint_names {
+            *names = keep.iter().map(|&k| names[k].clone()).collect();
+        }
+        gone
+    }
+
     /// The joint index named `name`, if joint names are present.
     pub fn joint_index(&self, name: &str) -> Option<usize> {
         self.joint_names.as_ref()?.iter().position(|n| n == name)

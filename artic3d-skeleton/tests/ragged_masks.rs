@@ -1,8 +1,7 @@
 //! Skeleton discovery on masks degraded the way segmenters fail (a ragged outline, fur bumps
 //! along the back, small holes, a clipped tail, all together): the skeleton must stay a
 //! quadruped — four legs in two mirrored pairs with two bones or more each, a spine of two
-//! bones or more between them, two bones or more out to the head and the tail, at most one
-//! extra leaf.
+//! bones or more between them, two bones or more out to the head and the tail, and no spur.
 //!
 //! The drawn-fox part needs no data. The Fox dev part needs the Fox dev set's `clean` folder
 //! (`artic3d_testkit::fox_dev_set`): it skips with a visible `SKIPPED` line when it is absent
@@ -42,9 +41,7 @@ fn check_set(what: &str, clusters: bool, set: impl Fn(Degradation) -> Vec<LabelM
                     s.end_bones,
                     s.is_complete_quadruped()
                 );
-                // No spur at all (`complete`) is printed, not yet required: the Fox dev
-                // masks keep one (docs/notes/hard-photos.md).
-                if !s.is_bendable_quadruped() {
+                if !s.is_complete_quadruped() {
                     failures.push(format!("{what}, {}: {s:?} (reference {r})", d.name()));
                 }
             }

@@ -1,8 +1,10 @@
 //! What the optimiser needs of a discovered quadruped that the thinned mask does not always
-//! give: a torso that can bend (at least two bones between the attachments of the front and
-//! hind legs) and legs that can bend (at least two bones from the body to each foot). A
+//! give: no spurs (leaves beyond the four legs, the head and the tail, e.g. an ear or a bump
+//! of the outline that survived pruning), a torso that can bend (at least two bones between
+//! the attachments of the front and hind legs) and legs that can bend (at least two bones
+//! from the body to each foot). Spurs are removed ([`Skeleton::remove_leaf_chain`]); a
 //! thinned side view often joins both leg pairs by one straight spine segment, and a short
-//! leg by one segment; such bones are split at their midpoints ([`Skeleton::split_bone`]),
+//! leg by one segment: such bones are split at their midpoints ([`Skeleton::split_bone`]),
 //! mirrored legs both, so the skeleton stays symmetric.
 
 use crate::skeleton::Skeleton;
@@ -59,9 +61,41 @@ fn single_bone_between(s: &Skeleton, a: usize, b: usize) -> Option<usize> {
     }
 }
 
-/// Splits one-bone legs and a one-bone torso; `sources` (the 2D joint each joint was lifted
-/// from) gets an entry for every new joint, the source of the bone's child.
+/// Removes spurs: leaves that are neither paired legs nor the two ends of the body (the
+/// mid-plane leaves farthest forward and backward), with their chains up to the branch. Only
+/// a skeleton with four paired legs and both ends is pruned (anything else is not yet a
+/// quadruped, and its leaves may be what it has of one).
+fn prune_spurs(s: &mut Skeleton, sources: &mut Vec<usize>) {
+    for _ in 0..8 {
+        let legs = paired_legs(s);
+        let n = s.num_joints();
+        let mut has_child = vec![false; n];
+        for j in 1..n {
+            has_child[s.parents[j]] = true;
+        }
+        let mids: Vec<usize> = (1..n).filter(|&j| !has_child[j] && s.joints[j][0] == 0.0).collect();
+        let by_z = |a: &&usize, b: &&usize| s.joints[**a][2].total_cmp(&s.joints[**b][2]);
+        let (Some(&back), Some(&front)) = (mids.iter().min_by(by_z), mids.iter().max_by(by_z)) else { return };
+        if legs.len() != 4 || back == front {
+            return;
+        }
+        let Some(spur) = (1..n).find(|&j| !has_child[j] && !legs.contains(&j) && j != back && j != front) else {
+            return;
+        };
+        let gone = s.remove_leaf_chain(spur);
+        for &j in gone.iter().rev() {
+            if j < sources.len() {
+                sources.remove(j);
+            }
+        }
+    }
+}
+
+/// Removes spurs, then splits one-bone legs and a one-bone torso; `sources` (the 2D joint
+/// each joint was lifted from) follows: removed joints leave it, every new joint gets the
+/// source of its bone's child.
 pub(crate) fn complete_quadruped(s: &mut Skeleton, sources: &mut Vec<usize>) {
+    prune_spurs(s, sources);
     let split = |s: &mut Skeleton, sources: &mut Vec<usize>, b: usize| {
         let c = s.split_bone(b);
         let src = sources.get(c).copied().unwrap_or(0);
@@ -101,12 +135,13 @@ pub(crate) fn complete_quadruped(s: &mut Skeleton, sources: &mut Vec<usize>) {
 mod tests {
     use super::*;
 
-    /// A quadruped whose torso is one bone and whose legs are one bone each: both get split,
-    /// the legs in mirrored pairs, and a complete one is left alone.
+    /// A quadruped with a spur, a one-bone torso and one-bone legs: the spur goes, the torso
+    /// and the legs (in mirrored pairs) are split, and a complete one is left alone.
     #[test]
     fn one_bone_torsos_and_legs_are_split() {
         // Root (hind hips) → front shoulders (one torso bone) → head; four one-bone legs;
         // a tail from the root.
+        // And a spur: an unpaired lateral leaf on the torso (joint 8, from the shoulders).
         let joints = vec![
             [0.0, 0.0, 0.0],
             [0.0, 0.0, 0.4],
@@ -116,14 +151,16 @@ mod tests {
             [0.1, -0.3, 0.0],
             [-0.1, -0.3, 0.0],
             [0.0, 0.05, -0.3],
+            [0.05, 0.2, 0.3],
         ];
-        let parents = vec![0, 0, 1, 1, 1, 0, 0, 0];
+        let parents = vec![0, 0, 1, 1, 1, 0, 0, 0, 1];
         let nb = joints.len() - 1;
         let mut s = Skeleton::new(joints, parents, vec![0; nb], vec![0.3; nb], vec![1.2; nb]).unwrap();
         let mut sources: Vec<usize> = (0..s.num_joints()).collect();
         complete_quadruped(&mut s, &mut sources);
         s.validate().unwrap();
-        assert_eq!(s.num_joints(), 8 + 4 + 1, "four leg bones and the torso split");
+        assert_eq!(s.num_joints(), 8 + 4 + 1, "the spur gone, four leg bones and the torso split");
+        assert!(s.joints.iter().all(|j| *j != [0.05, 0.2, 0.3]));
         assert_eq!(sources.len(), s.num_joints());
         for leg in paired_legs(&s) {
             assert_eq!(to_mid_plane(&s, leg).0, 2);

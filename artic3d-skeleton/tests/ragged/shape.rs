@@ -37,15 +37,10 @@ impl Shape {
         self.paired_legs == 4 && self.head_and_tail && self.extra() <= 1
     }
 
-    /// Whether it is a quadruped whose body and legs can bend: legs of two bones or more, a
-    /// spine of two or more, two or more bones out to each end (at most one extra leaf).
-    pub fn is_bendable_quadruped(&self) -> bool {
-        self.is_quadruped() && self.leg_bones >= 2 && self.spine_bones >= 2 && self.end_bones >= 2
-    }
-
-    /// [`Shape::is_bendable_quadruped`] without any spur.
+    /// Whether it is a quadruped with what the method needs of one: legs of two bones or
+    /// more, a spine of two or more, two or more bones out to each end, and no spur.
     pub fn is_complete_quadruped(&self) -> bool {
-        self.is_bendable_quadruped() && self.extra() == 0
+        self.is_quadruped() && self.extra() == 0 && self.leg_bones >= 2 && self.spine_bones >= 2 && self.end_bones >= 2
     }
 }
 
