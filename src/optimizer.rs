@@ -9,7 +9,7 @@ use artic3d_core::{
     CoreError, DinoView, Enhancement, FeatureMap, FeatureSource, Hooks, ImageSet, InputSources, PreparedInputs, Prior,
     PriorReport, Progress, ReconstructConfig, Reconstruction, SkeletonSource,
 };
-use artic3d_diffusion::{Dass, DinoExtractor, DinoVariant, ExtractMode, Guided, NoiseSchedule};
+use artic3d_diffusion::{DinoExtractor, DinoVariant, ExtractMode, Guided};
 use artic3d_skeleton::Skeleton;
 use artic3d_skeleton::discover::DiscoveryConfig;
 use candle_core::Device;
@@ -182,12 +182,8 @@ impl Optimizer {
         };
         Ok(match (&self.prior, &self.enhanced_photos) {
             (Some(_), Some(photos)) if self.enhance => prepare(Enhancement::Photos(photos.clone()))?,
-            (Some(p), None) if self.enhance => p.with_nets(&self.device, |unet, vae| {
-                let cfg = &self.config.enhance;
-                let guided = Guided::new(unet, p.uncond.clone(), p.cond_full.clone(), cfg.guidance)?;
-                let schedule = NoiseSchedule::stable_diffusion();
-                let dass = Dass { codec: vae, score: &guided, schedule: &schedule };
-                Ok(prepare(Enhancement::Dass(&dass))?)
+            (Some(p), None) if self.enhance => p.with_enhancement_dass(&self.config.enhance, &self.device, |dass| {
+                Ok(prepare(Enhancement::Dass(dass))?)
             })?,
             _ => prepare(Enhancement::None)?,
         })
@@ -518,10 +514,6 @@ impl OptimizerBuilder {
             }
             (None, None) => (None, None),
         };
-        if let Some(maps) = &feature_maps {
-            // Checked here (size, count) rather than when the stages start.
-            photos.clone().with_features(maps.clone())?;
-        }
         if !photos.has_masks() && feature_maps.is_none() && dino.is_none() {
             return Err(Error::NoMasks { images: self.images.clone().unwrap_or_default() });
         }

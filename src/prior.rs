@@ -106,6 +106,21 @@ impl PriorModels {
         self.nets = None;
     }
 
+    /// Runs `f` on the enhancement's DASS (spec §2.5): the VAE, the UNet guided by
+    /// "A photo of CLASS" against the empty prompt at `cfg.guidance`, SD's noise schedule.
+    pub(crate) fn with_enhancement_dass<R>(
+        &self,
+        cfg: &EnhanceConfig,
+        device: &Device,
+        f: impl FnOnce(&Dass<'_>) -> Result<R>,
+    ) -> Result<R> {
+        self.with_nets(device, |unet, vae| {
+            let guided = Guided::new(unet, self.uncond.clone(), self.cond_full.clone(), cfg.guidance)?;
+            let schedule = NoiseSchedule::stable_diffusion();
+            f(&Dass { codec: vae, score: &guided, schedule: &schedule })
+        })
+    }
+
     /// Enhances the photos (spec §2.5) and records the time.
     pub(crate) fn enhance(
         &mut self,
@@ -115,12 +130,8 @@ impl PriorModels {
         device: &Device,
     ) -> Result<ImageSet> {
         let start = std::time::Instant::now();
-        let (uncond, cond) = (self.uncond.clone(), self.cond_full.clone());
-        let out = self.with_nets(device, |unet, vae| {
-            let guided = Guided::new(unet, uncond, cond, cfg.guidance)?;
-            let schedule = NoiseSchedule::stable_diffusion();
-            let dass = Dass { codec: vae, score: &guided, schedule: &schedule };
-            Ok(enhance_images(inputs, &dass, cfg, seed, device, |_, _| {})?)
+        let out = self.with_enhancement_dass(cfg, device, |dass| {
+            Ok(enhance_images(inputs, dass, cfg, seed, device, |_, _| {})?)
         })?;
         self.report.enhanced = true;
         self.report.enhance_seconds = start.elapsed().as_secs_f64();

@@ -241,16 +241,13 @@ fn extract(
     view: DinoView,
     hooks: &Hooks<'_>,
 ) -> Result<Vec<FeatureMap>> {
-    let n = photos.len();
-    let mut maps = Vec::with_capacity(n);
-    for (i, img) in photos.iter().enumerate() {
-        if cancelled(hooks) {
-            return Err(CoreError::Cancelled);
-        }
-        maps.push(crate::semantics::dino::extract_feature_map_in(img, dino, mode, view)?);
-        report(hooks, FEATURES_STAGE, i + 1, n);
+    if cancelled(hooks) {
+        return Err(CoreError::Cancelled);
     }
-    Ok(maps)
+    crate::semantics::dino::extract_features(photos, dino, mode, view, &mut |i, n| {
+        report(hooks, FEATURES_STAGE, i, n);
+        !cancelled(hooks)
+    })
 }
 
 /// DASS enhancement, one progress step a score step, cancellable before each score step.

@@ -6,8 +6,8 @@ use std::path::PathBuf;
 use anyhow::{Context, bail};
 use artic3d::run_folder::write_atomic;
 use artic3d_core::{
-    DinoView, FEATURE_CROP_MARGIN, ImageSet, ReconstructConfig, cluster_overlay, estimate_masks,
-    extract_feature_map_in, feature_path, pixel_clusters,
+    DinoView, FEATURE_CROP_MARGIN, ImageSet, ReconstructConfig, cluster_overlay, estimate_masks, extract_features,
+    feature_path, pixel_clusters,
 };
 use artic3d_diffusion::{DinoExtractor, DinoVariant, ExtractMode};
 use clap::Args;
@@ -54,15 +54,10 @@ pub fn run(a: FeaturesArgs) -> anyhow::Result<()> {
     let mode = ExtractMode::from(a.mode);
     let cfg = ReconstructConfig::default();
     let view = if a.whole_image { DinoView::WholeImage } else { DinoView::Crop { margin: FEATURE_CROP_MARGIN } };
-    let maps = inputs
-        .iter()
-        .enumerate()
-        .map(|(i, img)| {
-            let map = extract_feature_map_in(img, &dino, mode, view);
-            eprintln!("features {}/{}", i + 1, inputs.len());
-            map
-        })
-        .collect::<Result<Vec<_>, _>>()?;
+    let maps = extract_features(&inputs, &dino, mode, view, &mut |i, n| {
+        eprintln!("features {i}/{n}");
+        true
+    })?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     for (img, map) in inputs.iter().zip(&maps) {
         write_atomic(&feature_path(&a.out, &img.name), &map.to_bytes()?)?;

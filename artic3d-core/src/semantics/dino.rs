@@ -13,25 +13,28 @@ impl From<DinoFeatures> for FeatureMap {
     }
 }
 
-/// Runs `extractor` on every photo of `inputs` (`progress(i, n)` after each).
+/// Runs `extractor` on every photo of `inputs`, seen as `view`; `progress(i, n)` after each
+/// photo says whether to go on (`false` stops before the next photo with
+/// [`CoreError::Cancelled`]).
 ///
 /// # Errors
-/// Model errors, an image smaller than a patch.
+/// Model errors, an image smaller than a patch, [`CoreError::Cancelled`].
 pub fn extract_features(
     inputs: &ImageSet,
     extractor: &DinoExtractor,
     mode: ExtractMode,
-    progress: &dyn Fn(usize, usize),
+    view: DinoView,
+    progress: &mut dyn FnMut(usize, usize) -> bool,
 ) -> Result<Vec<FeatureMap>> {
-    inputs
-        .iter()
-        .enumerate()
-        .map(|(i, img)| {
-            let map = extract_feature_map(img, extractor, mode)?;
-            progress(i + 1, inputs.len());
-            Ok(map)
-        })
-        .collect()
+    let n = inputs.len();
+    let mut maps = Vec::with_capacity(n);
+    for (i, img) in inputs.iter().enumerate() {
+        maps.push(extract_feature_map_in(img, extractor, mode, view)?);
+        if !progress(i + 1, n) && i + 1 < n {
+            return Err(CoreError::Cancelled);
+        }
+    }
+    Ok(maps)
 }
 
 /// What part of a photo DINO sees.
