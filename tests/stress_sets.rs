@@ -94,3 +94,23 @@ fn backgrounds_from_a_photo_folder_and_bad_settings() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn an_azimuth_range_keeps_the_camera_to_one_side() {
+    let dir = scratch("stress", "azimuth");
+    let gt = synth(&dir.join("side"), "64x64", &["--azimuth", "300,420", "--animations", "Walk"]);
+    for im in gt["images"].as_array().unwrap() {
+        let az = im["camera"]["azimuth_deg"].as_f64().unwrap();
+        assert!((0.0..60.0).contains(&az) || (300.0..360.0).contains(&az), "azimuth {az} outside 300..420");
+        assert_eq!(im["animation"], "Walk");
+    }
+    let o = bin()
+        .args(["synth", "--asset", root().join("examples/data/fox/Fox.glb").to_str().unwrap(), "--azimuth", "90,30"])
+        .arg("--out")
+        .arg(dir.join("bad"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("azimuth range"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!dir.join("bad/gt.json").exists());
+}

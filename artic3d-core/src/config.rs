@@ -210,14 +210,25 @@ pub struct AzimuthSearch {
     pub perspective_distances: Vec<f64>,
     /// With features: how much a hypothesis' semantic disagreement with the collection's
     /// consensus costs against its silhouette IoU (score = IoU − weight × disagreement /
-    /// mean disagreement); this is what makes head/tail and front/hind swaps lose.
+    /// mean disagreement); this is what makes head/tail and front/hind swaps lose. At 0.5 the
+    /// descriptors, not an occluded or truncated outline, decide a photo's hypothesis; the
+    /// collection's orientation (all photos head/tail swapped agree with each other as well)
+    /// is then decided by the summed IoU.
     pub feature_weight: f64,
-    /// Before the last joint stage, with the shape known, every photo's pose is tried again
-    /// as it is, head/tail swapped and depth-reversed (a short pose stage each), and a photo
-    /// moves when another hypothesis scores better by more than this (IoU units); negative
-    /// (the default) turns the revisit off: at 0.02 it cost the Fox dev noisy pairs 0.5 and
-    /// 1.1 PCK points (`docs/notes/hard-photos.md`). Runs only after a search.
+    /// Without features: the same consensus on the photos' standardised colours
+    /// ([`crate::semantics::colour`]) with this weight; 0 lets the silhouette IoU alone choose.
+    pub colour_weight: f64,
+    /// Before the last joint stage, with the shape known, the photos that fit poorly (see
+    /// `revisit_below`) are tried again as they are, head/tail swapped and depth-reversed (a
+    /// short pose stage each), and a photo moves when another hypothesis scores better by
+    /// more than this (IoU units); negative (the default) turns the revisit off: at 0.02 it
+    /// cost the Fox dev noisy set 13.6 PCK points with features (`docs/notes/hard-photos.md`).
+    /// Runs only after a search.
     pub revisit_margin: f64,
+    /// Which photos the revisit tries again: those whose in-frame IoU is below this × the
+    /// collection's median IoU, or (with features) whose disagreement with ψ is above
+    /// `1 + 10 (1 − this)` × the median disagreement (1.5× at 0.95); 2 revisits every photo.
+    pub revisit_below: f64,
 }
 
 impl Default for AzimuthSearch {
@@ -229,8 +240,10 @@ impl Default for AzimuthSearch {
             tilts: vec![0.0, 0.4],
             sil: 0.1,
             perspective_distances: vec![3.0, 6.0],
-            feature_weight: 0.1,
+            feature_weight: 0.5,
+            colour_weight: 0.0,
             revisit_margin: -1.0,
+            revisit_below: 0.95,
         }
     }
 }

@@ -141,14 +141,23 @@ pub fn reconstruct_with_prior(
     let last = cfg.joint_stages.len().saturating_sub(1);
     for (si, stage) in cfg.joint_stages.iter().enumerate().skip(progress.joint_stages_done) {
         if si == last && si > 0 && searched && n > 1 && cfg.azimuth_search.revisit_margin >= 0.0 {
-            let r = revisit_poses(&mut model, cfg, &ctx, &mut rng, cfg.azimuth_search.revisit_margin)?;
+            let s = &cfg.azimuth_search;
+            let r = revisit_poses(&mut model, cfg, &ctx, &mut rng, s.revisit_margin, s.revisit_below)?;
             progress.stages.extend(r.reports);
-            // Which photos moved, and to which hypothesis (1 head/tail, 2 twin, 3 both).
+            // Which photos were revisited (their four scores) and which moved, to which
+            // hypothesis (1 head/tail, 2 twin, 3 both).
             let mut moved = StageReport { name: "revisit".into(), ..Default::default() };
             for (i, &h) in r.chosen.iter().enumerate().filter(|(_, h)| **h > 0) {
                 moved.last.insert(obs.names[i].clone(), h as f64);
             }
             moved.first.insert("moved".into(), moved.last.len() as f64);
+            moved.first.insert("revisited".into(), r.scores.len() as f64);
+            for (i, sc, pose) in &r.scores {
+                for h in 0..sc.len() {
+                    moved.first.insert(format!("{}/{h}", obs.names[*i]), sc[h]);
+                    moved.first.insert(format!("{}/{h}/pose", obs.names[*i]), pose[h]);
+                }
+            }
             progress.stages.push(moved);
         }
         // The search has run the global stage on the chosen hypotheses already (without

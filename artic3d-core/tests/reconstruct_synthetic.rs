@@ -178,6 +178,7 @@ fn the_pose_revisit_runs_after_a_search_and_keeps_the_fit() {
     cfg.azimuth_search.size = 64;
     cfg.azimuth_search.candidates = 4;
     cfg.azimuth_search.revisit_margin = 0.0;
+    cfg.azimuth_search.revisit_below = 2.0;
     let mut no_azimuth = sk.clone();
     no_azimuth.azimuth.clear();
     let rec = reconstruct(&inputs, &no_azimuth, &cfg, 0, &dev, Default::default()).unwrap();
@@ -187,6 +188,7 @@ fn the_pose_revisit_runs_after_a_search_and_keeps_the_fit() {
     }
     let record = rec.stages.iter().find(|s| s.name == "revisit").expect("the revisit's record");
     assert_eq!(record.first["moved"] as usize, record.last.len());
+    assert_eq!(record.first["revisited"] as usize, n, "2 revisits every photo");
     assert!(record.last.values().all(|&h| (1.0..=3.0).contains(&h)), "{:?}", record.last);
     let fit = render_masks(&rec.model, &ids, 2, false, size).unwrap();
     let ious: Vec<f64> = (0..n).map(|i| mask_iou(&fit[i], &rec.obs.mask_values[i])).collect();

@@ -41,6 +41,10 @@ pub struct SynthConfig {
     pub joints: Vec<String>,
     /// Vertical field of view of the perspective camera, degrees.
     pub fov_deg: f64,
+    /// Azimuth range, degrees (0 = in front of the animal, 90 = on its left); `[60, 120]`
+    /// keeps to one side, as the frames of a video of an animal walking past do. The end may
+    /// exceed 360 to wrap (`[300, 420]`).
+    pub azimuth_deg: [f64; 2],
     /// Elevation range, degrees.
     pub elevation_deg: [f64; 2],
     /// Range of the box's longer side as a fraction of the shorter image side.
@@ -93,6 +97,7 @@ impl Default for SynthConfig {
             animations: Vec::new(),
             joints: Vec::new(),
             fov_deg: 40.0,
+            azimuth_deg: [0.0, 360.0],
             elevation_deg: [-10.0, 40.0],
             fill: [0.6, 0.8],
             occluder_probability: 0.0,
@@ -118,6 +123,10 @@ impl SynthConfig {
         }
         if !(self.fov_deg > 1.0 && self.fov_deg < 170.0) {
             return bad(format!("fov_deg must be in (1, 170), got {}", self.fov_deg));
+        }
+        let [a0, a1] = self.azimuth_deg;
+        if !(a0 < a1 && a0 >= -360.0 && a1 <= 720.0 && a1 - a0 <= 360.0) {
+            return bad(format!("azimuth range must be ordered, at most 360 wide, within [-360, 720], got {a0}..{a1}"));
         }
         let [e0, e1] = self.elevation_deg;
         if !(e0 <= e1 && e0 >= -89.0 && e1 <= 89.0) {
@@ -232,7 +241,7 @@ pub fn synthesize(
         let anim = animations[rng.random_range(0..animations.len())];
         let time = anim.map_or(0.0, |a| rng.random_range(0.0..asset.animations[a].duration.max(1e-6)));
         let posed = asset.pose(anim, time);
-        let azimuth = rng.random_range(0.0..360.0);
+        let azimuth = rng.random_range(cfg.azimuth_deg[0]..cfg.azimuth_deg[1]).rem_euclid(360.0);
         let elevation = rng.random_range(cfg.elevation_deg[0]..=cfg.elevation_deg[1]);
         let (mut cam, distance) = match cfg.scale {
             None => {

@@ -31,6 +31,10 @@ pub struct SynthArgs {
     /// Comma-separated joint names to project into gt.json (default: all skin joints).
     #[arg(long, value_delimiter = ',')]
     joints: Vec<String>,
+    /// Azimuth range in degrees, MIN,MAX (0 = in front, 90 = the animal's left; `60,120` keeps
+    /// to one side, like the frames of a video; the end may pass 360 to wrap).
+    #[arg(long, default_value = "0,360", value_parser = super::parse_pair, allow_hyphen_values = true)]
+    azimuth: [f64; 2],
     /// Elevation range in degrees, MIN,MAX.
     #[arg(long, default_value = "-10,40", value_parser = super::parse_pair, allow_hyphen_values = true)]
     elevation: [f64; 2],
@@ -83,6 +87,7 @@ pub fn run(a: SynthArgs) -> anyhow::Result<()> {
         animations: a.animations,
         joints: a.joints,
         fov_deg: a.fov,
+        azimuth_deg: a.azimuth,
         elevation_deg: a.elevation,
         fill: a.fill,
         occluder_probability: a.occluders,

@@ -2,6 +2,7 @@
 //! the crops' grids with PCA and part clusters, foreground masks by co-segmentation when
 //! none are given, the per-part descriptors ψ, and stand-in descriptors for rendered data.
 
+pub mod colour;
 pub mod config;
 pub mod dino;
 pub mod grid;

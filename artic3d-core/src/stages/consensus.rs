@@ -158,7 +158,20 @@ pub(crate) fn consensus(
             best = Some((score, chosen, psi));
         }
     }
-    let (_, chosen, psi) = best.unwrap_or((0.0, vec![0; n], vec![0.0; nb * d]));
+    let (_, mut chosen, mut psi) = best.unwrap_or((0.0, vec![0; n], vec![0.0; nb * d]));
+    // The descriptors tell which photos agree, not which end is the head: the whole
+    // collection with head and tail swapped (hypothesis h ↔ h ^ 1: as found ↔ swapped, twin
+    // ↔ swapped twin) agrees with itself just as well. The silhouettes, summed over the
+    // collection, decide the orientation.
+    if chosen.iter().all(|&h| (h ^ 1) < ious.first().map_or(0, Vec::len)) {
+        let flipped: Vec<usize> = chosen.iter().map(|&h| h ^ 1).collect();
+        let total = |c: &[usize]| c.iter().enumerate().map(|(i, &h)| ious[i][h]).sum::<f64>();
+        if total(&flipped) > total(&chosen) {
+            let picks: Vec<&PartDescriptors> = (0..n).map(|i| &hyps[i][flipped[i]]).collect();
+            psi = average(&picks, nb, d).0;
+            chosen = flipped;
+        }
+    }
     let k = hyps.first().and_then(|h| h.first()).map_or(0, |h| h.clusters.first().map_or(0, Vec::len));
     let mut hist = vec![vec![0f32; k]; nb];
     for (i, &h) in chosen.iter().enumerate() {
@@ -197,6 +210,21 @@ mod tests {
         assert!(c.chosen.iter().all(|&h| h == 0), "{:?}", c.chosen);
         assert_eq!(c.psi, vec![0.0, 1.0]);
         assert_eq!(c.bone_clusters, vec![0, 1]);
+        // The whole collection swapped agrees with itself as well (here better: the
+        // swapped descriptors are noiseless, and a third of the photos start from the swap);
+        // the summed IoU keeps the orientation the silhouettes prefer.
+        let hyps4: Vec<Vec<PartDescriptors>> = (0..n)
+            .map(|i| {
+                let e = 0.3 * (i % 2) as f32;
+                vec![hyp(&[e, 1.0]), hyp(&[1.0, 0.0]), hyp(&[e, 1.0]), hyp(&[1.0, 0.0])]
+            })
+            .collect();
+        let ious4: Vec<Vec<f64>> = (0..n)
+            .map(|i| if i % 3 == 0 { vec![0.79, 0.80, 0.60, 0.60] } else { vec![0.81, 0.80, 0.60, 0.60] })
+            .collect();
+        let c = consensus(&hyps4, &ious4, 5.0, 2, 1);
+        assert!(c.chosen.iter().all(|&h| h == 0), "{:?}", c.chosen);
+        assert!(c.psi[0] < 0.2 && c.psi[1] == 1.0, "{:?}", c.psi);
         // Without the feature term the IoU alone decides.
         let c = consensus(&hyps, &ious, 0.0, 2, 1);
         assert_eq!(c.chosen.iter().filter(|&&h| h == 1).count(), 3);

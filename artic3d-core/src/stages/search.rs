@@ -24,6 +24,7 @@ use crate::job::Job;
 use crate::losses::FeatureGrid;
 use crate::model::{ArticulatedModel, InstanceParams};
 use crate::rendering::render_masks;
+use crate::semantics::colour::colour_grid;
 use crate::stages::consensus::{Consensus, PartDescriptors, consensus, describe_parts};
 use crate::stages::report::StageReport;
 use crate::stages::runner::run_stage;
@@ -78,6 +79,18 @@ impl ParamValues {
         &mut self.rot
     }
 
+    /// Instance `i`'s mean squared bone angle offset from the rest pose (radians²).
+    pub(crate) fn pose_energy(&self, i: usize) -> f64 {
+        let b = &self.bone[i];
+        let sum: f64 = b.iter().flatten().map(|&x| f64::from(x) * f64::from(x)).sum();
+        sum / b.len().max(1) as f64
+    }
+
+    /// Instance `i`'s global rotation.
+    pub(crate) fn rot_of(&self, i: usize) -> Vec<f32> {
+        self.rot[i].clone()
+    }
+
     /// Instance `i` takes `other`'s values of instance `i`.
     pub(crate) fn set_instance(&mut self, i: usize, other: &Self) {
         self.rot[i].clone_from(&other.rot[i]);
@@ -130,6 +143,8 @@ pub(crate) fn search_initial_pose(job: &Job<'_>, semantic: &FeatureGrid) -> Resu
         obs.grid = FeatureGrid { masks, ..semantic.clone() };
     }
     let features = obs.grid.dim > 0;
+    // Without features the consensus reads the animal's colours (the search's choice only).
+    let colours = (!features && s.colour_weight > 0.0).then(|| colour_grid(&obs));
     let az: Vec<f64> =
         (0..n * c).map(|i| (i % s.candidates) as f64 * std::f64::consts::TAU / s.candidates as f64).collect();
     let mut model = ArticulatedModel::new(skeleton, n * c, &az, cfg.init_scale, seed, device)?;
@@ -204,15 +219,18 @@ pub(crate) fn search_initial_pose(job: &Job<'_>, semantic: &FeatureGrid) -> Resu
         }
         let mut winners: Vec<usize> = best2.iter().map(|b| b.0).collect();
         let mut agreed = None;
-        if features {
+        let (grid, weight) =
+            if features { (Some(&obs.grid), s.feature_weight) } else { (colours.as_ref(), s.colour_weight) };
+        if let Some(grid) = grid {
             // Every hypothesis' descriptors under its parts; the consensus picks per image.
-            let descs = describe_parts(&model2, &ids2, &images2, refine.mesh_level, &obs.grid)?;
+            let descs = describe_parts(&model2, &ids2, &images2, refine.mesh_level, grid)?;
             let hyps: Vec<Vec<PartDescriptors>> = descs.chunks(H).map(<[PartDescriptors]>::to_vec).collect();
             let ious: Vec<Vec<f64>> =
                 (0..n).map(|i| (i * H..(i + 1) * H).map(|k| obs.iou(i, &masks2[k])).collect()).collect();
-            let c = consensus(&hyps, &ious, s.feature_weight, skeleton.num_bones(), obs.grid.dim);
+            let c = consensus(&hyps, &ious, weight, skeleton.num_bones(), grid.dim);
             winners = c.chosen.iter().enumerate().map(|(i, &h)| i * H + h).collect();
-            agreed = Some(c);
+            // Colour ψ and clusters are the search's alone; only features' go on.
+            agreed = features.then_some(c);
         }
         if best_camera.as_ref().is_none_or(|(m, _, _, _)| mean_iou > *m) {
             best_camera = Some((mean_iou, cam, v2.select(&winners), agreed));
