@@ -43,7 +43,8 @@ pub struct SynthConfig {
     pub fov_deg: f64,
     /// Azimuth range, degrees (0 = in front of the animal, 90 = on its left); `[60, 120]`
     /// keeps to one side, as the frames of a video of an animal walking past do. The end may
-    /// exceed 360 to wrap (`[300, 420]`).
+    /// exceed 360 to wrap (`[300, 420]`). Left out of `gt.json` when it is the full circle.
+    #[serde(skip_serializing_if = "is_full_circle")]
     pub azimuth_deg: [f64; 2],
     /// Elevation range, degrees.
     pub elevation_deg: [f64; 2],
@@ -63,6 +64,10 @@ pub struct SynthConfig {
     /// What lies behind the animal.
     #[serde(skip_serializing_if = "Background::is_random")]
     pub background: Background,
+}
+
+fn is_full_circle(range: &[f64; 2]) -> bool {
+    *range == [0.0, 360.0]
 }
 
 /// The background of a synthetic image.
