@@ -210,7 +210,7 @@ pub struct AzimuthSearch {
     pub perspective_distances: Vec<f64>,
     /// With features: how much a hypothesis' semantic disagreement with the collection's
     /// consensus costs against its silhouette IoU (score = IoU − weight × disagreement /
-    /// mean disagreement); this is what makes head/tail and front/hind swaps lose. At 0.5 the
+    /// mean disagreement); this is what makes head/tail and front/hind swaps lose. At 1 the
     /// descriptors, not an occluded or truncated outline, decide a photo's hypothesis; the
     /// collection's orientation (all photos head/tail swapped agree with each other as well)
     /// is then decided by the summed IoU.
@@ -240,7 +240,7 @@ impl Default for AzimuthSearch {
             tilts: vec![0.0, 0.4],
             sil: 0.1,
             perspective_distances: vec![3.0, 6.0],
-            feature_weight: 0.5,
+            feature_weight: 1.0,
             colour_weight: 0.0,
             revisit_margin: -1.0,
             revisit_below: 0.95,
