@@ -120,7 +120,7 @@ pub(crate) fn revisit_poses(
     for h in 0..HYPOTHESES {
         let mut start = original.clone();
         for &i in &ids {
-            start.rot_mut()[i] = hypothesis_rotation(&original.rot_of(i), h);
+            start.rot_mut()[i] = hypothesis_rotation(original.rot_of(i), h);
         }
         start.copy_into(&model.instances)?;
         let stage = pose_stage(cfg, h);
@@ -132,7 +132,8 @@ pub(crate) fn revisit_poses(
         }
         refined.push(ParamValues::read(&model.instances)?);
     }
-    // Disagreements are scaled by the collection's current mean, as the search does.
+    // Disagreements are scaled by the collection's mean disagreement before the revisit
+    // (the search scales by the mean over all its hypotheses).
     let mean = (now_cost.iter().sum::<f64>() / n as f64).max(1e-12);
     let weight = if features { cfg.azimuth_search.feature_weight } else { 0.0 };
     let score = |t: usize, h: usize| ious[t][h] - weight * costs[t][h] / mean;

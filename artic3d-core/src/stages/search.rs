@@ -87,8 +87,8 @@ impl ParamValues {
     }
 
     /// Instance `i`'s global rotation.
-    pub(crate) fn rot_of(&self, i: usize) -> Vec<f32> {
-        self.rot[i].clone()
+    pub(crate) fn rot_of(&self, i: usize) -> &[f32] {
+        &self.rot[i]
     }
 
     /// Instance `i` takes `other`'s values of instance `i`.
