@@ -21,6 +21,12 @@ use artic3d_diffusion::{DinoConfig, DinoExtractor, DinoModel, ExtractMode, Weigh
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
 
+/// mimalloc, as in the `artic3d` program: the networks hand Candle fresh multi-megabyte
+/// buffers on every op, which the system allocator maps and unmaps (the kernel zeroes every
+/// page again); mimalloc keeps and reuses them.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 const CASES: &[(&str, &str)] = &[
     ("standard512", "512² one pass, 4,096 patches (extract_feat)"),
     ("single1024", "1024² one pass, 16,384 patches"),

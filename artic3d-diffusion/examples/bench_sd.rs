@@ -24,6 +24,12 @@ use artic3d_diffusion::{
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
 
+/// mimalloc, as in the `artic3d` program: the networks hand Candle fresh multi-megabyte
+/// buffers on every op, which the system allocator maps and unmaps (the kernel zeroes every
+/// page again); mimalloc keeps and reuses them.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// (name, alias, what): the names are the peer's (`bench.py`).
 const CASES: &[(&str, &str, &str)] = &[
     ("unet_b2", "unet", "UNet, batch 2, 4×64×64 latents, 2×77×1024 context, t = 100"),
@@ -37,7 +43,7 @@ const CASES: &[(&str, &str, &str)] = &[
 const USAGE: &str = "\
 bench_sd: CPU timings of the SD 2.1-base networks with full-size random weights
 
-USAGE: bench_sd [CASE ...] [--runs N] [--warmup 0|1]
+USAGE: bench_sd [CASE ...] [--runs N] [--warmup 0|1] [--check]
 
 CASES (default: all; peer names of shared/tools/peers/bench.py, aliases in brackets):
   unet_b2     [unet]          UNet, batch 2, 4x64x64 latents, 2x77x1024 context, t = 100
@@ -49,6 +55,8 @@ CASES (default: all; peer names of shared/tools/peers/bench.py, aliases in brack
 OPTIONS:
   --runs N      timed runs per case (default 3); the median is reported
   --warmup 0|1  untimed warm-up run (default 1)
+  --check       instead of timing: each network's output with the fast CPU paths against
+                Candle's reference ops, as max |fast - reference| / max |reference|
   --help        this text
 Each case runs in its own process; peak RSS is that process's VmHWM.";
 
@@ -115,9 +123,11 @@ fn job(case: &str) -> AnyResult<Job> {
             let config = SdVaeConfig::from_file(&manifest_dir("sd21base_vae").join("config.json"))?;
             let vae = SdVae::new(&random_weights("sd21base_vae")?, &config)?;
             let x = randn(&[1, 3, 512, 512])?.clamp(-1f32, 1f32)?;
+            // The posterior sample's noise is drawn once, so `--check` compares like with like.
+            let noise = randn(&[1, 4, 64, 64])?;
             Box::new(move || {
                 let (mean, std) = vae.encode_moments(&x)?;
-                Ok((&mean + (std * mean.randn_like(0.0, 1.0)?)?)?)
+                Ok((&mean + (std * &noise)?)?)
             })
         }
         "vae_dec64" => {
@@ -177,7 +187,22 @@ fn job(case: &str) -> AnyResult<Job> {
     })
 }
 
+/// `--check`: the case's output with the fast CPU paths against Candle's reference ops
+/// (`artic3d_diffusion::fast::with_reference_ops`), as max |fast − reference| / max |reference|.
+fn check(case: &str) -> AnyResult<()> {
+    let work = job(case)?;
+    let fast = work()?.to_dtype(DType::F64)?;
+    let reference = artic3d_diffusion::fast::with_reference_ops(&work)?.to_dtype(DType::F64)?;
+    let err = (&fast - &reference)?.abs()?.max_all()?.to_scalar::<f64>()?;
+    let scale = reference.abs()?.max_all()?.to_scalar::<f64>()?;
+    println!("CHECK {case} max_rel={:.3e} (max |diff| {err:.3e}, max |reference| {scale:.3e})", err / scale);
+    Ok(())
+}
+
 fn child(case: &str, runs: usize, warmup: usize) -> AnyResult<()> {
+    if std::env::var("BENCH_SD_CHECK").is_ok_and(|v| v == "1") {
+        return check(case);
+    }
     let t0 = Instant::now();
     let work = job(case)?;
     eprintln!("{case}: built in {:.1} s", t0.elapsed().as_secs_f64());
@@ -222,6 +247,7 @@ fn main() -> AnyResult<()> {
     let mut runs = 3usize;
     let mut warmup = 1usize;
     let mut child_case = None;
+    let mut check_only = false;
     let mut wanted = Vec::new();
     let mut it = args.iter();
     while let Some(a) = it.next() {
@@ -230,6 +256,7 @@ fn main() -> AnyResult<()> {
             "--runs" => runs = value("--runs")?.parse()?,
             "--warmup" => warmup = value("--warmup")?.parse()?,
             "--child" => child_case = Some(value("--child")?),
+            "--check" => check_only = true,
             name => {
                 let Some(&(case, _, _)) = CASES.iter().find(|(c, alias, _)| *c == name || *alias == name) else {
                     return Err(format!("unknown case or option `{name}`\n\n{USAGE}").into());
@@ -246,6 +273,14 @@ fn main() -> AnyResult<()> {
         wanted = CASES.iter().map(|c| c.0).collect();
     }
     let exe = std::env::current_exe()?;
+    if check_only {
+        for case in wanted.iter().filter(|c| !["dass", "tdass_temporal"].contains(c)) {
+            let out = Command::new(&exe).args(["--child", case]).env("BENCH_SD_CHECK", "1").output()?;
+            eprint!("{}", String::from_utf8_lossy(&out.stderr));
+            print!("{}", String::from_utf8_lossy(&out.stdout));
+        }
+        return Ok(());
+    }
     println!(
         "SD 2.1-base (random weights, f32, CPU), {} rayon threads, median of {runs} run(s) after {warmup} warm-up run(s)",
         rayon::current_num_threads()

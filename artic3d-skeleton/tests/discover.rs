@@ -94,6 +94,46 @@ fn rectangle_with_four_legs_and_a_tail_lifts_two_leg_pairs() {
     }
 }
 
+/// Leaf bones end at the outline, where the inscribed radius is about a pixel: their parts
+/// take the mean radius of their two ends, so a 12-pixel leg's foot part is not a needle
+/// (the reference's smaller-end rule gives it a radius of one or two pixels).
+#[test]
+fn leaf_parts_are_as_thick_as_their_limbs() {
+    // The quadruped's legs taper to rounded paws, as real legs do.
+    let tapered = |x: usize, y: usize| {
+        let leg = [56.0, 76.0, 131.0, 151.0].iter().any(|&cx: &f64| {
+            let t = (y as f64 - 100.0) / 70.0;
+            let half = 6.0 - 3.0 * t.clamp(0.0, 1.0);
+            (0.0..=1.0).contains(&t) && (x as f64 + 0.5 - cx).abs() <= half
+                || (x as f64 + 0.5 - cx).hypot(y as f64 - 170.0) <= 3.0
+        });
+        leg || (quadruped(x, y) && y < 100)
+    };
+    let m = LabelMask::from_fn("quad", 220, 200, tapered);
+    let side = 220.0;
+    let thickness = |cfg: &DiscoveryConfig| {
+        let sk = discover(std::slice::from_ref(&m), false, None, cfg).unwrap().skeleton;
+        let mut has_child = vec![false; sk.num_joints()];
+        for j in 1..sk.num_joints() {
+            has_child[sk.parents[j]] = true;
+        }
+        // The thinnest leaf part, in pixels: part_scale_xz · bone length.
+        (1..sk.num_joints())
+            .filter(|&j| !has_child[j])
+            .map(|j| {
+                let (a, b) = (sk.joints[j], sk.joints[sk.parents[j]]);
+                let len = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt() * side;
+                sk.part_scale_xz[j - 1] * len
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let mean = thickness(&DiscoveryConfig::default());
+    let smaller = thickness(&DiscoveryConfig { leaf_mean_radius: false, ..DiscoveryConfig::default() });
+    // Legs narrow from a radius of 6 px to 3 px; the tail is 10 px wide.
+    assert!(mean >= 2.5, "thinnest leaf part {mean:.2} px");
+    assert!(smaller < 0.8 * mean, "{smaller:.2} against {mean:.2}");
+}
+
 #[test]
 fn ellipse_without_junctions_gives_a_line() {
     let m = LabelMask::from_fn("ellipse", 200, 120, |x, y| {

@@ -6,13 +6,11 @@
 //! - [`names`]: the Hugging Face and torch.hub tensor namings, detected from the names;
 //! - [`interpolate`]: the position-table resizing rules (transformers' size rule, torch.hub's
 //!   `+0.1` scale factor);
-//! - [`attention`]: multi-head attention over query chunks (no `T × T` matrix is held);
-//! - [`model`]: the transformer, returning the last hidden state, the last block's keys and its
+//! - [`model`]: the transformer (attention over query chunks, [`crate::fast::attention`]), returning the last hidden state, the last block's keys and its
 //!   CLS attention from one pass;
 //! - [`preprocess`] and [`extractor`]: ARTIC3D's `VitExtractor` (standard, high-resolution
 //!   quadrant and single-pass modes).
 
-pub mod attention;
 pub mod config;
 pub mod extractor;
 pub mod interpolate;

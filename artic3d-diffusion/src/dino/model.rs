@@ -5,11 +5,11 @@
 use candle_core::{D, DType, IndexOp, Tensor};
 use candle_nn::{LayerNorm, LayerNormConfig, Module};
 
-use crate::dino::attention::{attention_chunk, chunked_attention};
 use crate::dino::config::{DinoConfig, DinoVariant};
 use crate::dino::interpolate::{PosInterpolation, interpolate_positions};
 use crate::dino::names::{DinoNaming, Qkv};
 use crate::error::{DiffusionError, Result};
+use crate::fast::attention::{attention_chunk, chunked_attention};
 use crate::weights::Weights;
 
 /// What one forward pass returns.
@@ -181,7 +181,7 @@ impl DinoModel {
     }
 
     /// The fixed number of queries per attention chunk, or `None` (the default) for a size
-    /// chosen per input by [`crate::dino::attention::attention_chunk`]; the attention holds
+    /// chosen per input by [`crate::fast::attention::attention_chunk`]; the attention holds
     /// `B·heads·chunk·T` scores at a time.
     pub fn attention_chunk(&self) -> Option<usize> {
         self.chunk

@@ -4,18 +4,21 @@
 //! ([`text::SdTextEncoder`]) and the folder loader ([`pipeline::StableDiffusion`]).
 //!
 //! Everything is built from the diffusers / transformers `config.json` files of a local
-//! download; candle-transformers' Stable Diffusion blocks (ResNet, VAE blocks, timestep
-//! embedding) do the work where they match the reference, and this module adds what they lack
-//! or get wrong — the spatial transformer with the exact GELU, the VAE attention in the model's
-//! dtype (see `docs/notes/sd.md` for the audit against diffusers).
+//! download; candle-transformers' timestep embedding does the work where it matches the
+//! reference, and this module adds what candle lacks or gets wrong — the spatial transformer
+//! with the exact GELU, the VAE attention in the model's dtype (see `docs/notes/sd.md` for the
+//! audit against diffusers) — and runs the ResNets and samplers on the fast CPU layers of
+//! [`crate::fast`].
 
 pub mod files;
 pub mod pipeline;
+pub(crate) mod resnet;
 pub mod text;
 pub(crate) mod transformer;
 pub mod unet;
 pub mod unet_config;
 pub mod vae;
+pub(crate) mod vae_blocks;
 pub mod vae_config;
 pub(crate) mod vae_mid;
 

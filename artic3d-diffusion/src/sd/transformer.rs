@@ -16,7 +16,7 @@
 //! half kernels, and float32 is the more accurate of the two policies).
 
 use candle_core::{D, DType, Module, Tensor};
-use candle_nn::{GroupNorm, LayerNorm, Linear, VarBuilder};
+use candle_nn::{LayerNorm, Linear, VarBuilder};
 
 /// The GroupNorm epsilon of diffusers' `Transformer2DModel` (not configurable there).
 const GROUP_NORM_EPS: f64 = 1e-6;
@@ -30,7 +30,7 @@ const FF_MULT: usize = 4;
 /// the flattened tokens (SD 2.x, `use_linear_projection`).
 #[derive(Debug, Clone)]
 enum Projection {
-    Conv(candle_nn::Conv2d),
+    Conv(crate::fast::Conv2d),
     Linear(Linear),
 }
 
@@ -77,6 +77,22 @@ impl Attention {
         let dtype = xs.dtype();
         let work = if matches!(dtype, DType::F16 | DType::BF16) { DType::F32 } else { dtype };
         let (q, k, v) = (q.to_dtype(work)?, k.to_dtype(work)?, v.to_dtype(work)?);
+        if crate::fast::attention::applies(&[&q, &k, &v]) {
+            // Query chunks: no [B·H, T, S] score matrix (671 MB at 64² latents, batch 2).
+            let d = q.dim(2)?;
+            let s = k.dim(1)?;
+            let q = (q * self.scale)?.reshape((b, self.heads, t, d))?;
+            let chunk = crate::fast::attention::attention_chunk(b, self.heads, s, None);
+            let out = crate::fast::attention::chunked_attention(
+                &q,
+                &k.reshape((b, self.heads, s, d))?,
+                &v.reshape((b, self.heads, s, d))?,
+                chunk,
+                false,
+            )?
+            .out;
+            return self.to_out.forward(&out.to_dtype(dtype)?);
+        }
         // Scaling the keys costs S·d multiplies instead of T·S for the scores.
         let scores = q.matmul(&(k.t()? * self.scale)?)?;
         let probs = candle_nn::ops::softmax_last_dim(&scores)?;
@@ -159,7 +175,7 @@ impl TransformerBlock {
 /// context `[B, S, context_dim]`.
 #[derive(Debug, Clone)]
 pub(crate) struct SpatialTransformer {
-    norm: GroupNorm,
+    norm: crate::fast::GroupNorm,
     proj_in: Projection,
     blocks: Vec<TransformerBlock>,
     proj_out: Projection,
@@ -181,14 +197,14 @@ impl SpatialTransformer {
             Ok(if linear_projection {
                 Projection::Linear(candle_nn::linear(channels, channels, vb.pp(name))?)
             } else {
-                Projection::Conv(candle_nn::conv2d(channels, channels, 1, Default::default(), vb.pp(name))?)
+                Projection::Conv(crate::fast::Conv2d::load(channels, channels, 1, Default::default(), vb.pp(name))?)
             })
         };
         let blocks = (0..depth)
             .map(|i| TransformerBlock::new(vb.pp("transformer_blocks").pp(i), channels, heads, context_dim))
             .collect::<candle_core::Result<_>>()?;
         Ok(Self {
-            norm: candle_nn::group_norm(groups, channels, GROUP_NORM_EPS, vb.pp("norm"))?,
+            norm: crate::fast::GroupNorm::load(groups, channels, GROUP_NORM_EPS, vb.pp("norm"))?,
             proj_in: projection("proj_in")?,
             blocks,
             proj_out: projection("proj_out")?,

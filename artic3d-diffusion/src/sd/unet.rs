@@ -1,7 +1,7 @@
 //! The SD 2.x conditional UNet (diffusers `UNet2DConditionModel`), ε-prediction.
 //!
-//! Assembled from candle-transformers' [`ResnetBlock2D`] and timestep embedding around blocks
-//! of our own: the spatial transformer (`sd/transformer.rs`, whose GEGLU uses the exact
+//! Assembled from candle-transformers' timestep embedding and blocks of our own: the ResNets
+//! on the fast layers (`sd/resnet.rs`), the spatial transformer (`sd/transformer.rs`, whose GEGLU uses the exact
 //! GELU as diffusers does; candle's uses the tanh approximation), the mid block built on it,
 //! and the down / up blocks (candle's `DownBlock2D` and `UpBlock2D` build their ResNets with 32
 //! GroupNorm groups whatever `norm_num_groups` says, and its samplers are private). The
@@ -11,9 +11,12 @@
 use std::path::Path;
 
 use candle_core::{DType, Device, Module, Tensor};
-use candle_nn::{Conv2d, Conv2dConfig, GroupNorm, VarBuilder};
+use candle_nn::{Conv2dConfig, VarBuilder};
 use candle_transformers::models::stable_diffusion::embeddings::{TimestepEmbedding, Timesteps};
-use candle_transformers::models::stable_diffusion::resnet::{ResnetBlock2D, ResnetBlock2DConfig};
+use candle_transformers::models::stable_diffusion::resnet::ResnetBlock2DConfig;
+
+use crate::fast::{Conv2d, GroupNorm};
+use crate::sd::resnet::ResnetBlock;
 
 use crate::error::{DiffusionError, Result};
 use crate::sd::files::{WeightsKind, find_weights};
@@ -25,7 +28,7 @@ use crate::weights::Weights;
 /// optional resampler.
 #[derive(Debug)]
 struct Level {
-    resnets: Vec<ResnetBlock2D>,
+    resnets: Vec<ResnetBlock>,
     attentions: Vec<SpatialTransformer>,
     sampler: Option<Conv2d>,
 }
@@ -33,9 +36,9 @@ struct Level {
 /// diffusers' `UNetMidBlock2DCrossAttn` with one layer: ResNet → transformer → ResNet.
 #[derive(Debug)]
 struct MidBlock {
-    resnet_in: ResnetBlock2D,
+    resnet_in: ResnetBlock,
     attention: SpatialTransformer,
-    resnet_out: ResnetBlock2D,
+    resnet_out: ResnetBlock,
 }
 
 impl MidBlock {
@@ -73,7 +76,7 @@ fn conv(
     pad: usize,
 ) -> candle_core::Result<Conv2d> {
     let cfg = Conv2dConfig { padding: pad, stride, ..Default::default() };
-    candle_nn::conv2d(c_in, c_out, k, cfg, vb.pp(name))
+    Conv2d::load(c_in, c_out, k, cfg, vb.pp(name))
 }
 
 impl SdUnet {
@@ -135,7 +138,7 @@ impl SdUnet {
             let mut level = Level { resnets: Vec::new(), attentions: Vec::new(), sampler: None };
             for j in 0..c.layers_per_block {
                 let r_in = if j == 0 { c_in } else { block.out_channels };
-                level.resnets.push(ResnetBlock2D::new(vb.pp("resnets").pp(j), r_in, resnet_cfg(block.out_channels))?);
+                level.resnets.push(ResnetBlock::new(vb.pp("resnets").pp(j), r_in, resnet_cfg(block.out_channels))?);
                 if let Some(depth) = block.use_cross_attn {
                     let t =
                         transformer(vb.pp("attentions").pp(j), block.out_channels, block.attention_head_dim, depth)?;
@@ -152,14 +155,14 @@ impl SdUnet {
         let mid_vb = vb.pp("mid_block");
         let mid_cfg = resnet_cfg_scaled(ch[n - 1], c.mid_block_scale_factor);
         let mid = MidBlock {
-            resnet_in: ResnetBlock2D::new(mid_vb.pp("resnets").pp(0), ch[n - 1], mid_cfg)?,
+            resnet_in: ResnetBlock::new(mid_vb.pp("resnets").pp(0), ch[n - 1], mid_cfg)?,
             attention: transformer(
                 mid_vb.pp("attentions").pp(0),
                 ch[n - 1],
                 last.attention_head_dim,
                 last.use_cross_attn.unwrap_or(1),
             )?,
-            resnet_out: ResnetBlock2D::new(mid_vb.pp("resnets").pp(1), ch[n - 1], mid_cfg)?,
+            resnet_out: ResnetBlock::new(mid_vb.pp("resnets").pp(1), ch[n - 1], mid_cfg)?,
         };
         let mut up = Vec::with_capacity(n);
         for i in 0..n {
@@ -173,7 +176,7 @@ impl SdUnet {
             for j in 0..layers {
                 let res_skip = if j + 1 == layers { skip_in } else { out };
                 let r_in = if j == 0 { prev_out } else { out };
-                level.resnets.push(ResnetBlock2D::new(vb.pp("resnets").pp(j), r_in + res_skip, resnet_cfg(out))?);
+                level.resnets.push(ResnetBlock::new(vb.pp("resnets").pp(j), r_in + res_skip, resnet_cfg(out))?);
                 if let Some(depth) = block.use_cross_attn {
                     level.attentions.push(transformer(
                         vb.pp("attentions").pp(j),
@@ -188,7 +191,7 @@ impl SdUnet {
             }
             up.push(level);
         }
-        let conv_norm_out = candle_nn::group_norm(c.norm_num_groups, ch[0], c.norm_eps, vb.pp("conv_norm_out"))?;
+        let conv_norm_out = GroupNorm::load(c.norm_num_groups, ch[0], c.norm_eps, vb.pp("conv_norm_out"))?;
         let conv_out = conv(vb, "conv_out", ch[0], config.out_channels, 3, 1, 1)?;
         Ok(Self {
             conv_in,
@@ -289,7 +292,7 @@ impl SdUnet {
                 xs = conv.forward(&xs.upsample_nearest2d(th, tw)?)?;
             }
         }
-        let xs = candle_nn::ops::silu(&self.conv_norm_out.forward(&xs)?)?;
+        let xs = self.conv_norm_out.forward_silu(&xs)?;
         Ok(self.conv_out.forward(&xs)?.to_dtype(out_dtype)?)
     }
 }

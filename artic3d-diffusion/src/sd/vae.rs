@@ -1,10 +1,10 @@
 //! The SD KL autoencoder (diffusers `AutoencoderKL`) with the posterior's moments exposed.
 //!
 //! Candle's `AutoEncoderKL::encode` returns a distribution whose mean and std are private and
-//! whose log-variance is not clamped, so the encoder and decoder are assembled here from
-//! candle-transformers' public blocks ([`DownEncoderBlock2D`], [`UpDecoderBlock2D`]), our mid
-//! block (`sd/vae_mid.rs`, attention in the model's dtype) and candle-nn convolutions
-//! and GroupNorm. Every op of the encoder
+//! whose log-variance is not clamped, so the encoder and decoder are assembled here from our
+//! levels (`sd/vae_blocks.rs`, diffusers' `DownEncoderBlock2D` / `UpDecoderBlock2D`), our mid
+//! block (`sd/vae_mid.rs`, attention in the model's dtype) and the fast convolutions and
+//! GroupNorm of [`crate::fast`]. Every op of the encoder
 //! path has a backward in Candle (GroupNorm, conv2d, SiLU, zero padding, matmul and the
 //! composite softmax of the mid-block attention), so [`SdVae::encode_moments`] is
 //! differentiable with respect to the image, as score distillation needs.
@@ -12,10 +12,10 @@
 use std::path::Path;
 
 use candle_core::{DType, Device, Module, Tensor};
-use candle_nn::{Conv2d, Conv2dConfig, GroupNorm, VarBuilder};
-use candle_transformers::models::stable_diffusion::unet_2d_blocks::{
-    DownEncoderBlock2D, DownEncoderBlock2DConfig, UpDecoderBlock2D, UpDecoderBlock2DConfig,
-};
+use candle_nn::{Conv2dConfig, VarBuilder};
+
+use crate::fast::{Conv2d, GroupNorm};
+use crate::sd::vae_blocks::{DecoderLevel, EncoderLevel};
 
 use crate::error::{DiffusionError, Result};
 use crate::sd::files::{WeightsKind, find_weights};
@@ -32,7 +32,7 @@ pub const LOGVAR_RANGE: (f64, f64) = (-30.0, 20.0);
 #[derive(Debug)]
 struct Encoder {
     conv_in: Conv2d,
-    down: Vec<DownEncoderBlock2D>,
+    down: Vec<EncoderLevel>,
     mid: VaeMidBlock,
     norm_out: GroupNorm,
     conv_out: Conv2d,
@@ -42,7 +42,7 @@ struct Encoder {
 struct Decoder {
     conv_in: Conv2d,
     mid: VaeMidBlock,
-    up: Vec<UpDecoderBlock2D>,
+    up: Vec<DecoderLevel>,
     norm_out: GroupNorm,
     conv_out: Conv2d,
 }
@@ -60,7 +60,7 @@ pub struct SdVae {
 
 fn conv(vb: VarBuilder<'_>, c_in: usize, c_out: usize, k: usize) -> candle_core::Result<Conv2d> {
     let cfg = Conv2dConfig { padding: k / 2, ..Default::default() };
-    candle_nn::conv2d(c_in, c_out, k, cfg, vb)
+    Conv2d::load(c_in, c_out, k, cfg, vb)
 }
 
 fn mid_block(vb: VarBuilder<'_>, channels: usize, groups: usize) -> candle_core::Result<VaeMidBlock> {
@@ -98,43 +98,29 @@ impl SdVae {
         let enc = vb.pp("encoder");
         let mut down = Vec::with_capacity(n);
         for i in 0..n {
-            let cfg = DownEncoderBlock2DConfig {
-                num_layers: c.layers_per_block,
-                resnet_eps: VAE_EPS,
-                resnet_groups: g,
-                output_scale_factor: 1.0,
-                add_downsample: i + 1 < n,
-                // Padding 0 = an explicit (0, 1, 0, 1) zero pad before the stride-2 conv.
-                downsample_padding: 0,
-            };
             let c_in = if i == 0 { ch[0] } else { ch[i - 1] };
-            down.push(DownEncoderBlock2D::new(enc.pp("down_blocks").pp(i), c_in, ch[i], cfg)?);
+            let vb = enc.pp("down_blocks").pp(i);
+            down.push(EncoderLevel::new(vb, c_in, ch[i], c.layers_per_block, g, VAE_EPS, i + 1 < n)?);
         }
         let encoder = Encoder {
             conv_in: conv(enc.pp("conv_in"), c.in_channels, ch[0], 3)?,
             down,
             mid: mid_block(enc.pp("mid_block"), ch[n - 1], g)?,
-            norm_out: candle_nn::group_norm(g, ch[n - 1], VAE_EPS, enc.pp("conv_norm_out"))?,
+            norm_out: GroupNorm::load(g, ch[n - 1], VAE_EPS, enc.pp("conv_norm_out"))?,
             conv_out: conv(enc.pp("conv_out"), ch[n - 1], 2 * l, 3)?,
         };
         let dec = vb.pp("decoder");
         let mut up = Vec::with_capacity(n);
         for i in 0..n {
-            let cfg = UpDecoderBlock2DConfig {
-                num_layers: c.layers_per_block + 1,
-                resnet_eps: VAE_EPS,
-                resnet_groups: g,
-                output_scale_factor: 1.0,
-                add_upsample: i + 1 < n,
-            };
             let c_in = if i == 0 { ch[n - 1] } else { ch[n - i] };
-            up.push(UpDecoderBlock2D::new(dec.pp("up_blocks").pp(i), c_in, ch[n - 1 - i], cfg)?);
+            let vb = dec.pp("up_blocks").pp(i);
+            up.push(DecoderLevel::new(vb, c_in, ch[n - 1 - i], c.layers_per_block + 1, g, VAE_EPS, i + 1 < n)?);
         }
         let decoder = Decoder {
             conv_in: conv(dec.pp("conv_in"), l, ch[n - 1], 3)?,
             mid: mid_block(dec.pp("mid_block"), ch[n - 1], g)?,
             up,
-            norm_out: candle_nn::group_norm(g, ch[0], VAE_EPS, dec.pp("conv_norm_out"))?,
+            norm_out: GroupNorm::load(g, ch[0], VAE_EPS, dec.pp("conv_norm_out"))?,
             conv_out: conv(dec.pp("conv_out"), ch[0], c.out_channels, 3)?,
         };
         let quant_conv = c.use_quant_conv.then(|| conv(vb.pp("quant_conv"), 2 * l, 2 * l, 1)).transpose()?;
@@ -179,7 +165,7 @@ impl SdVae {
             xs = block.forward(&xs)?;
         }
         let xs = e.mid.forward(&xs)?;
-        let xs = e.conv_out.forward(&candle_nn::ops::silu(&e.norm_out.forward(&xs)?)?)?;
+        let xs = e.conv_out.forward(&e.norm_out.forward_silu(&xs)?)?;
         Ok(match &self.quant_conv {
             Some(q) => q.forward(&xs)?,
             None => xs,
@@ -227,7 +213,7 @@ impl SdVae {
         for block in &d.up {
             xs = block.forward(&xs)?;
         }
-        let xs = d.conv_out.forward(&candle_nn::ops::silu(&d.norm_out.forward(&xs)?)?)?;
+        let xs = d.conv_out.forward(&d.norm_out.forward_silu(&xs)?)?;
         Ok(xs.to_dtype(z.dtype())?)
     }
 }

@@ -9,8 +9,11 @@
 //! matmul, the composite softmax), so the encoder stays differentiable.
 
 use candle_core::{D, DType, Module, Tensor};
-use candle_nn::{GroupNorm, Linear, VarBuilder};
-use candle_transformers::models::stable_diffusion::resnet::{ResnetBlock2D, ResnetBlock2DConfig};
+use candle_nn::{Linear, VarBuilder};
+use candle_transformers::models::stable_diffusion::resnet::ResnetBlock2DConfig;
+
+use crate::fast::GroupNorm;
+use crate::sd::resnet::ResnetBlock;
 
 /// Single-head (by default) attention over the pixels of a `[B, C, h, w]` map, with a
 /// GroupNorm in front and the residual added (diffusers' `Attention` with
@@ -44,7 +47,7 @@ impl PixelAttention {
             ["query", "key", "value", "proj_attn"]
         };
         Ok(Self {
-            group_norm: candle_nn::group_norm(groups, channels, eps, vb.pp("group_norm"))?,
+            group_norm: GroupNorm::load(groups, channels, eps, vb.pp("group_norm"))?,
             to_q: projection(vb.pp(names[0]), channels)?,
             to_k: projection(vb.pp(names[1]), channels)?,
             to_v: projection(vb.pp(names[2]), channels)?,
@@ -67,10 +70,16 @@ impl PixelAttention {
         let dtype = xs.dtype();
         let work = if matches!(dtype, DType::F16 | DType::BF16) { DType::F32 } else { dtype };
         let scale = 1.0 / (d as f64).sqrt();
-        let scores = q.to_dtype(work)?.matmul(&(k.to_dtype(work)?.t()? * scale)?)?;
-        let probs = candle_nn::ops::softmax(&scores, D::Minus1)?;
-        let out = probs.matmul(&v.to_dtype(work)?)?.to_dtype(dtype)?;
-        let out = out.transpose(1, 2)?.reshape((b, h * w, c))?;
+        let out = if crate::fast::attention::applies(&[&q, &k, &v]) {
+            // Query chunks: no [B, hw, hw] score matrix (64 MB a latent at 64²); [B, hw, C] out.
+            let chunk = crate::fast::attention::attention_chunk(b, self.heads, h * w, None);
+            crate::fast::attention::chunked_attention(&(q * scale)?, &k, &v, chunk, false)?.out
+        } else {
+            let scores = q.to_dtype(work)?.matmul(&(k.to_dtype(work)?.t()? * scale)?)?;
+            let probs = candle_nn::ops::softmax(&scores, D::Minus1)?;
+            let out = probs.matmul(&v.to_dtype(work)?)?.to_dtype(dtype)?;
+            out.transpose(1, 2)?.reshape((b, h * w, c))?
+        };
         let out = self.to_out.forward(&out)?.transpose(1, 2)?.reshape((b, c, h, w))?;
         out + xs
     }
@@ -79,9 +88,9 @@ impl PixelAttention {
 /// ResNet → pixel attention → ResNet at the VAE's deepest level.
 #[derive(Debug)]
 pub(crate) struct VaeMidBlock {
-    resnet_in: ResnetBlock2D,
+    resnet_in: ResnetBlock,
     attention: PixelAttention,
-    resnet_out: ResnetBlock2D,
+    resnet_out: ResnetBlock,
 }
 
 impl VaeMidBlock {
@@ -89,9 +98,9 @@ impl VaeMidBlock {
     pub(crate) fn new(vb: VarBuilder<'_>, channels: usize, groups: usize, eps: f64) -> candle_core::Result<Self> {
         let cfg = ResnetBlock2DConfig { eps, groups, temb_channels: None, ..Default::default() };
         Ok(Self {
-            resnet_in: ResnetBlock2D::new(vb.pp("resnets").pp(0), channels, cfg)?,
+            resnet_in: ResnetBlock::new(vb.pp("resnets").pp(0), channels, cfg)?,
             attention: PixelAttention::new(vb.pp("attentions").pp(0), channels, groups, eps)?,
-            resnet_out: ResnetBlock2D::new(vb.pp("resnets").pp(1), channels, cfg)?,
+            resnet_out: ResnetBlock::new(vb.pp("resnets").pp(1), channels, cfg)?,
         })
     }
 

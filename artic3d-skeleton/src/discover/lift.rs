@@ -8,6 +8,8 @@
 //!   from the branch point nearer the root;
 //! - with part clusters, limbs of one cluster from two branch points that close also pair
 //!   when no pair shares a branch point (the reference's first same-parent pair still wins);
+//! - a leaf bone's thickness is the mean inscribed radius of its two ends, not the smaller
+//!   (`leaf_mean_radius`; the thinned skeleton's endpoint lies at the tip of the outline);
 //! - the side-view swap is decided by the reference's own azimuth (|azimuth| < 45°), not by a
 //!   hard-coded rank < 5.
 
@@ -79,7 +81,13 @@ pub(crate) fn lift(
             }
             let a = &joints[joints[c].parent];
             let l = ((joints[c].px[0] - a.px[0]).powi(2) + (joints[c].px[1] - a.px[1]).powi(2)).sqrt().max(1.0);
-            let r_min = joints[c].radius.min(a.radius);
+            // A thinned skeleton ends about a pixel inside the outline, where the inscribed
+            // radius is the tip's, not the limb's: a leaf bone takes the mean of its ends.
+            let r_min = if cfg.leaf_mean_radius && children[c].is_empty() {
+                (joints[c].radius + a.radius) / 2.0
+            } else {
+                joints[c].radius.min(a.radius)
+            };
             let cluster = match labels {
                 Some(l) => usize::from(l[sk.joints[c].y * sk.width + sk.joints[c].x].max(1) - 1),
                 None => chain[c],

@@ -3,12 +3,12 @@
 //! `[B, H, C, T]` scores, an in-place row softmax turns them into probabilities, and a second
 //! batched matmul gives the chunk's output. Peak attention memory is `B·H·C·T` floats instead
 //! of `B·H·T²`: by default C is chosen so that block is at most 24 MiB (C = 63 at 16,385 tokens
-//! and 6 heads, where the full matrices would take 6.4 GB).
+//! and 6 heads, where the full matrices would take 6.4 GB). DINO always attends this way; the
+//! UNet's and the VAE's attention do when no gradient flows through them (the in-place softmax
+//! has no backward).
 
 use candle_core::{CpuStorage, Layout, Tensor};
 use rayon::prelude::*;
-
-use crate::error::Result;
 
 /// Default budget for one chunk's score block, in bytes: 24 MiB stays under glibc's largest
 /// mmap threshold (32 MiB), so the block is reused from the heap instead of being mapped and
@@ -23,6 +23,13 @@ pub fn attention_chunk(batch: usize, heads: usize, tokens: usize, chunk: Option<
         Some(c) => c.max(1),
         None => (DEFAULT_ATTENTION_BUDGET / (4 * batch * heads * tokens).max(1)).clamp(16, 1024),
     }
+}
+
+/// Whether the chunked attention (and its in-place softmax, which has no backward) may run on
+/// these operands: fast paths on, CPU, f32, and no gradient flowing through any of them.
+pub(crate) fn applies(operands: &[&Tensor]) -> bool {
+    super::enabled()
+        && operands.iter().all(|t| t.device().is_cpu() && t.dtype() == candle_core::DType::F32 && !t.track_op())
 }
 
 /// What one attention call returns.
@@ -40,7 +47,7 @@ pub(crate) fn chunked_attention(
     v: &Tensor,
     chunk: usize,
     want_cls: bool,
-) -> Result<AttentionOutput> {
+) -> candle_core::Result<AttentionOutput> {
     let (b, h, t, hd) = q.dims4()?;
     let kt = k.t()?;
     let chunk = chunk.max(1);
@@ -65,7 +72,7 @@ pub(crate) fn chunked_attention(
 
 /// Softmax over the last dimension, in place on CPU f32 (a vectorisable exponential, rows in
 /// parallel); other devices and types use Candle's kernel.
-fn softmax_rows(scores: Tensor) -> Result<Tensor> {
+fn softmax_rows(scores: Tensor) -> candle_core::Result<Tensor> {
     if scores.device().is_cpu() && scores.dtype() == candle_core::DType::F32 && scores.is_contiguous() {
         scores.inplace_op1(&SoftmaxRows)?;
         Ok(scores)
