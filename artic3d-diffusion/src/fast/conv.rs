@@ -156,6 +156,12 @@ impl ConvOp {
         let weights = MatRef { data: w, rows: d.c_out, cols: k, row_stride: k };
         let pointwise = d.k_h == 1 && d.k_w == 1 && self.stride == 1 && self.padding == 0;
         let band_rows = (BAND_ELEMENTS / (k * d.out_w).max(1)).clamp(1, d.out_h);
+        if d.batch > 1 && !pointwise && d.batch * plane * k <= BAND_ELEMENTS {
+            // Small maps (the UNet's 8² and 16² levels): the whole batch in one product, so
+            // the weights are packed once, not once per image.
+            self.run_batched(x, w, bias, d, &mut out, threads);
+            return out;
+        }
         let mut col = if pointwise { Vec::new() } else { vec![0f32; k * band_rows * d.out_w] };
         for b in 0..d.batch {
             let input = &x[b * d.c_in * d.h * d.w..(b + 1) * d.c_in * d.h * d.w];
@@ -179,6 +185,41 @@ impl ConvOp {
             }
         }
         out
+    }
+
+    /// The whole batch as one `[c_out, K] × [K, batch·plane]` product, then scattered into
+    /// the NCHW output (whose rows already hold the bias, if any).
+    fn run_batched(&self, x: &[f32], w: &[f32], bias: Option<&[f32]>, d: Dims, out: &mut [f32], threads: usize) {
+        let plane = d.out_h * d.out_w;
+        let k = d.c_in * d.k_h * d.k_w;
+        let n = d.batch * plane;
+        let mut col = vec![0f32; k * n];
+        let mut image_col = vec![0f32; k * plane];
+        for b in 0..d.batch {
+            let input = &x[b * d.c_in * d.h * d.w..(b + 1) * d.c_in * d.h * d.w];
+            self.unfold(input, d, 0, d.out_h, &mut image_col);
+            for (r, row) in image_col.chunks_exact(plane).enumerate() {
+                col[r * n + b * plane..r * n + (b + 1) * plane].copy_from_slice(row);
+            }
+        }
+        let mut product = vec![0f32; d.c_out * n];
+        sgemm(
+            MatRef { data: w, rows: d.c_out, cols: k, row_stride: k },
+            MatRef { data: &col, rows: k, cols: n, row_stride: n },
+            MatMut { data: &mut product, rows: d.c_out, cols: n, row_stride: n },
+            false,
+            threads,
+        );
+        for b in 0..d.batch {
+            for c in 0..d.c_out {
+                let dst = &mut out[(b * d.c_out + c) * plane..(b * d.c_out + c + 1) * plane];
+                let src = &product[c * n + b * plane..c * n + (b + 1) * plane];
+                match bias {
+                    Some(_) => dst.iter_mut().zip(src).for_each(|(o, v)| *o += v),
+                    None => dst.copy_from_slice(src),
+                }
+            }
+        }
     }
 
     /// Unfolds output rows `y0 .. y0 + rows` of one image into `col` `[c_in·k_h·k_w, rows·out_w]`.
@@ -335,6 +376,10 @@ mod tests {
             (2, 6, 8, 5, 3, 1, 1, 0, 1, true),
             (1, 3, 12, 12, 4, 3, 1, 2, 2, false),
             (1, 64, 70, 33, 8, 3, 1, 1, 1, true),
+            (3, 16, 8, 8, 5, 3, 1, 1, 1, true),
+            (2, 16, 16, 16, 5, 3, 2, 1, 1, false),
+            // 2,304 × 100 unfolded values a row: bands of 9 rows.
+            (1, 256, 100, 100, 4, 3, 1, 1, 1, true),
         ];
         for (b, ci, h, w, co, k, s, p, dil, bias) in cases {
             let x = Tensor::randn(0f32, 1.0, (b, ci, h, w), &dev).unwrap();
