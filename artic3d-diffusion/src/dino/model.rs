@@ -261,7 +261,7 @@ impl DinoModel {
         }
         let x = (x + a.reshape((b, t, d))?)?;
         let h = blk.norm2.forward(&x)?.reshape((b * t, d))?;
-        let mut m = blk.fc2.forward(&blk.fc1.forward(&h)?.gelu_erf()?)?;
+        let mut m = blk.fc2.forward(&crate::fast::gelu_erf(&blk.fc1.forward(&h)?)?)?;
         if let Some(s) = &blk.scale2 {
             m = m.broadcast_mul(s)?;
         }

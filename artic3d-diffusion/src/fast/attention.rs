@@ -171,7 +171,7 @@ pub(crate) fn softmax_row(row: &mut [f32]) {
 /// Cody–Waite reduction by ln 2 and a degree-6 Taylor polynomial, relative error ≈ 2e−7.
 /// Branch-free, so the loops above vectorise.
 #[inline(always)]
-fn exp_nonpositive(x: f32) -> f32 {
+pub(crate) fn exp_nonpositive(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const LN2_HI: f32 = 0.693_145_75;
     const LN2_LO: f32 = 1.428_606_8e-6;

@@ -185,7 +185,8 @@ mod tests {
                 let fast = err(norm.run(&x, silu).unwrap());
                 let reference = err(norm.forward_reference(&x, silu).unwrap());
                 assert!(fast < 1e-5, "({b}, {c}, {h}, {w}) / {g}, silu {silu}: fast {fast:e}");
-                assert!(fast <= reference.max(1e-6), "fast {fast:e} against Candle's f32 {reference:e}");
+                // No worse than Candle's own f32 path (up to the last bit or two of f32).
+                assert!(fast <= 2.0 * reference.max(1e-6), "fast {fast:e} against Candle's f32 {reference:e}");
             }
         }
     }

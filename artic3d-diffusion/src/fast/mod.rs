@@ -6,10 +6,12 @@
 
 pub mod attention;
 mod conv;
+mod gelu;
 mod gemm;
 mod group_norm;
 
 pub use conv::Conv2d;
+pub use gelu::gelu_erf;
 pub use group_norm::GroupNorm;
 
 use std::cell::Cell;

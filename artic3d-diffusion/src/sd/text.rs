@@ -41,7 +41,7 @@ impl TextActivation {
 
     fn apply(self, xs: &Tensor) -> candle_core::Result<Tensor> {
         match self {
-            Self::GeluErf => xs.gelu_erf(),
+            Self::GeluErf => crate::fast::gelu_erf(xs),
             Self::GeluTanh => xs.gelu(),
             Self::QuickGelu => xs * candle_nn::ops::sigmoid(&(xs * 1.702)?)?,
         }

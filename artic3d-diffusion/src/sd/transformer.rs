@@ -135,7 +135,7 @@ impl FeedForward {
         let projected = self.proj_in.forward(xs)?;
         let halves = projected.chunk(2, D::Minus1)?;
         // diffusers' GEGLU: the first half is the value, the second the gate; F.gelu exact.
-        let gated = (&halves[0] * halves[1].gelu_erf()?)?;
+        let gated = (&halves[0] * crate::fast::gelu_erf(&halves[1])?)?;
         self.proj_out.forward(&gated)
     }
 }
