@@ -90,6 +90,20 @@ fn child(case: &str, runs: usize, warmup: usize, chunk: Option<usize>) -> anyhow
         "highres1024" => (image(1024), ExtractMode::HighRes),
         other => return Err(format!("unknown case {other}").into()),
     };
+    if std::env::var("BENCH_DINO_CHECK").is_ok_and(|v| v == "1") {
+        // The fast CPU paths against Candle's reference ops (here only the GELU differs:
+        // DINO's attention is always chunked), as max |fast − reference| / max |reference|.
+        let fast = dino.extract(&img, mode)?;
+        let reference = artic3d_diffusion::fast::with_reference_ops(|| dino.extract(&img, mode))?;
+        for (what, a, b) in
+            [("features", &fast.features, &reference.features), ("saliency", &fast.saliency, &reference.saliency)]
+        {
+            let diff = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+            let scale = b.iter().map(|y| y.abs()).fold(0f32, f32::max);
+            println!("CHECK {case} {what} max_rel={:.3e}", diff / scale);
+        }
+        return Ok(());
+    }
     let mut walls = Vec::new();
     let mut cpus = Vec::new();
     for i in (1 - warmup.min(1))..=runs {
