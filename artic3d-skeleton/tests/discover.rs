@@ -127,8 +127,8 @@ fn leaf_parts_are_as_thick_as_their_limbs() {
             })
             .fold(f64::INFINITY, f64::min)
     };
-    let mean = thickness(&DiscoveryConfig::default());
-    let smaller = thickness(&DiscoveryConfig { leaf_mean_radius: false, ..DiscoveryConfig::default() });
+    let mean = thickness(&DiscoveryConfig { leaf_mean_radius: true, ..DiscoveryConfig::default() });
+    let smaller = thickness(&DiscoveryConfig::default());
     // Legs narrow from a radius of 6 px to 3 px; the tail is 10 px wide.
     assert!(mean >= 2.5, "thinnest leaf part {mean:.2} px");
     assert!(smaller < 0.8 * mean, "{smaller:.2} against {mean:.2}");

@@ -66,8 +66,9 @@ pub struct DiscoveryConfig {
     pub split_min_length: f64,
     /// A leaf bone's part thickness (`part_scale_xz · L`) is the mean of its two ends'
     /// inscribed radii instead of the smaller one (an addition: the thinned skeleton ends at
-    /// the outline, where the radius is the tip's, so the reference's rule made every head,
-    /// paw and tail tip part a thin needle).
+    /// the outline, where the radius is the tip's, so the reference's rule makes every head,
+    /// paw and tail tip part a thin needle). Off by default: it raised one development pair
+    /// and lowered the other (`docs/notes/hard-photos.md`).
     pub leaf_mean_radius: bool,
     /// The smallest foreground area (pixels) of a usable mask's largest component.
     pub min_area: usize,
@@ -92,7 +93,7 @@ impl Default for DiscoveryConfig {
             limb_end_fraction: 0.06,
             split_leaf_bones: true,
             split_min_length: 2.0,
-            leaf_mean_radius: true,
+            leaf_mean_radius: false,
             min_area: 64,
         }
     }

@@ -8,8 +8,9 @@
 //!   from the branch point nearer the root;
 //! - with part clusters, limbs of one cluster from two branch points that close also pair
 //!   when no pair shares a branch point (the reference's first same-parent pair still wins);
-//! - a leaf bone's thickness is the mean inscribed radius of its two ends, not the smaller
-//!   (`leaf_mean_radius`; the thinned skeleton's endpoint lies at the tip of the outline);
+//! - optionally (`leaf_mean_radius`, off by default), a leaf bone's thickness is the mean
+//!   inscribed radius of its two ends, not the smaller (the thinned skeleton's endpoint lies
+//!   at the tip of the outline);
 //! - the side-view swap is decided by the reference's own azimuth (|azimuth| < 45°), not by a
 //!   hard-coded rank < 5.
 
