@@ -12,7 +12,7 @@
 //! | [`skeleton`] | `artic3d-skeleton` | skeleton type, JSON, validation, symmetry, discovery from masks |
 //! | [`diffusion`] | `artic3d-diffusion` | CLIP ViT-B/32, DINO ViT-S/8 / DINOv2 and clustering, Stable Diffusion 2.1-base, the prior's machinery (schedule, guidance, DASS, SDS) |
 //!
-//! The facade itself holds no algorithm: the embeddable entry point [`Optimizer`] (a
+//! The facade assembles (`ARCHITECTURE.md` says which crate owns what): the embeddable entry point [`Optimizer`] (a
 //! builder: images, masks, skeleton, config, seed, device, progress callback, cancel flag →
 //! [`Reconstruction`], or [`Optimizer::run_to`] a run folder), the run-folder layout
 //! ([`run_folder`]: writing [`core::export::RunArtefacts`] as files, `run.toml`, reading
@@ -20,8 +20,8 @@
 //! overlays, novel views, evaluation (PCK, IoU, CLIP) and the discovery glue are in
 //! [`core`] ([`core::export`], [`core::eval`], [`core::discovery`], [`core::animation`]);
 //! [`animate`] animates a run folder's instance and [`tdass`] fine-tunes its frames. The `artic3d` binary (feature `cli`, on by
-//! default) offers `artic3d reconstruct`, `eval`, `animate`, `skeleton`, `synth` and
-//! `render`; see the README.
+//! default) offers `artic3d reconstruct`, `eval`, `features`, `enhance`, `animate`,
+//! `transfer`, `skeleton`, `synth`, `render` and `standin-features`; see the README.
 //!
 //! ```no_run
 //! let report = artic3d::Optimizer::builder()

@@ -321,7 +321,7 @@ impl Optimizer {
 }
 
 impl OptimizerBuilder {
-    /// Folder of input PNG images.
+    /// Folder of photos (PNG, JPEG or WebP; EXIF orientation applied).
     pub fn images(mut self, dir: impl AsRef<Path>) -> Self {
         self.images = Some(dir.as_ref().to_path_buf());
         self

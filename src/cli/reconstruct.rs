@@ -43,11 +43,11 @@ impl From<PriorArg> for artic3d::PriorChoice {
 
 #[derive(Debug, Args)]
 pub struct ReconstructArgs {
-    /// Folder of input PNG images.
+    /// Folder of photos (PNG, JPEG or WebP; EXIF orientation applied).
     #[arg(long)]
     images: PathBuf,
-    /// Folder of foreground masks named like the images (optional with --features: images
-    /// without one get a mask by co-segmentation of the features).
+    /// Folder of foreground masks named like the images (optional with --features, --dino or
+    /// --dinov2: images without one get a mask by co-segmentation of the features).
     #[arg(long)]
     masks: Option<PathBuf>,
     /// Folder of descriptor files (`NAME.safetensors`, tensor `features` [D, h, w], optional

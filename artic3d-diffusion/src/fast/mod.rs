@@ -1,5 +1,5 @@
-//! Fast CPU paths behind the networks' own types: the UNet, the VAE and the text encoder
-//! call these layers, which run a faster kernel on the CPU (f32) and Candle's own op
+//! Fast CPU paths behind the networks' own types: the UNet, the VAE, the text encoder and
+//! DINO call these layers, which run a faster kernel on the CPU (f32) and Candle's own op
 //! everywhere else (CUDA, Metal, f16). Candle's op is the reference: every fast kernel is
 //! tested against it, and [`with_reference_ops`] (or `ARTIC3D_REFERENCE_OPS=1` for a whole
 //! process) runs the reference instead.
