@@ -32,9 +32,10 @@ CASES = {
 }
 
 
-def ours(bench, case, target):
+def ours(bench, case, target, reference=False):
     exe = os.path.join(target, "release", "examples", bench)
-    out = subprocess.run([exe, "--child", case, "--runs", "1", "--warmup", "1"], capture_output=True, text=True)
+    env = dict(os.environ, ARTIC3D_REFERENCE_OPS="1" if reference else "0")
+    out = subprocess.run([exe, "--child", case, "--runs", "1", "--warmup", "1"], capture_output=True, text=True, env=env)
     line = next((l for l in out.stdout.splitlines() if l.startswith("RESULT")), None)
     if line is None:
         raise RuntimeError(f"{bench} {case} failed:\n{out.stderr[-2000:]}")
@@ -62,21 +63,29 @@ def main():
     ap.add_argument("--python", default=os.environ.get("PY", "/tmp/artic3d-peers/torch/bin/python"))
     ap.add_argument("--target", default=os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target")))
     ap.add_argument("--json", help="also write the rows here")
+    ap.add_argument(
+        "--with-reference",
+        action="store_true",
+        help="also time ours with Candle's reference ops (ARTIC3D_REFERENCE_OPS=1): the before column",
+    )
     a = ap.parse_args()
     unknown = [c for c in a.cases if c not in CASES]
     if unknown:
         sys.exit(f"unknown case(s) {unknown}; known: {list(CASES)}")
-    samples = {c: {"ours": [], "peer": []} for c in a.cases}
+    samples = {c: {"ours": [], "peer": [], "reference": []} for c in a.cases}
     for r in range(a.rounds):
         for c in a.cases:
             bench, case = CASES[c]
             samples[c]["ours"].append(ours(bench, case, a.target))
             samples[c]["peer"].append(peer(a.python, c))
+            if a.with_reference:
+                samples[c]["reference"].append(ours(bench, case, a.target, reference=True))
             o, p = samples[c]["ours"][-1], samples[c]["peer"][-1]
             print(f"round {r + 1} {c}: ours {o[0]:.2f} s {o[1]:.0f} MiB, PyTorch {p[0]:.2f} s {p[1]:.0f} MiB", file=sys.stderr)
     rows = []
-    print(f"| case | ours s | PyTorch s | time ratio | ours peak MiB | PyTorch peak MiB | memory ratio |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
+    ref_head = " reference ops s | reference peak MiB |" if a.with_reference else ""
+    print(f"| case | ours s | PyTorch s | time ratio | ours peak MiB | PyTorch peak MiB | memory ratio |{ref_head}")
+    print("|---|---:|---:|---:|---:|---:|---:|" + ("---:|---:|" if a.with_reference else ""))
     for c in a.cases:
         med = lambda k, i: statistics.median(s[i] for s in samples[c][k])
         row = {
@@ -89,10 +98,16 @@ def main():
             "ours_runs_s": [s[0] for s in samples[c]["ours"]],
             "peer_runs_s": [s[0] for s in samples[c]["peer"]],
         }
+        ref_cells = ""
+        if a.with_reference:
+            row["reference_s"] = med("reference", 0)
+            row["reference_peak_mib"] = med("reference", 1)
+            ref_cells = f" {row['reference_s']:.2f} | {row['reference_peak_mib']:.0f} |"
         rows.append(row)
         print(
             f"| {c} | {row['ours_s']:.2f} | {row['peer_s']:.2f} | {row['ours_s'] / row['peer_s']:.2f}× "
             f"| {row['ours_peak_mib']:.0f} | {row['peer_peak_mib']:.0f} | {row['ours_peak_mib'] / row['peer_peak_mib']:.2f}× |"
+            + ref_cells
         )
     if a.json:
         with open(a.json, "w") as f:

@@ -8,7 +8,9 @@
 //! ```
 //!
 //! Options: `--runs N` (3), `--warmup 0|1` (1), `--chunk Q` (queries per attention chunk; default
-//! the model's per-input choice), `--case NAME`.
+//! the model's per-input choice), `--case NAME`, `--json` (one JSON object per case instead of
+//! the table); `BENCH_DINO_CHECK=1 bench_dino --child CASE` compares the fast CPU paths with
+//! Candle's reference ops instead of timing.
 //! Each case runs in a child process of this binary (the warm-up, then `--runs` timed runs), so
 //! its peak memory (`VmHWM` of `/proc/self/status`, read by the child) is that case's alone.
 
@@ -18,6 +20,7 @@ use std::process::Command;
 use std::time::Instant;
 
 use artic3d_diffusion::{DinoConfig, DinoExtractor, DinoModel, ExtractMode, Weights};
+use artic3d_testkit::process::{cpu_seconds, peak_rss_mib};
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
 
@@ -57,23 +60,6 @@ fn model(chunk: Option<usize>) -> anyhow_free::Result<DinoExtractor> {
         model.set_attention_chunk(c);
     }
     Ok(DinoExtractor::from_model(model, &Device::Cpu))
-}
-
-fn peak_rss_mib() -> f64 {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
-        .map_or(f64::NAN, |kb| kb / 1024.0)
-}
-
-/// User + system CPU seconds of this process so far (`/proc/self/stat`, 100 ticks a second).
-fn cpu_seconds() -> f64 {
-    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let fields: Vec<&str> = stat.rsplit_once(')').map_or("", |(_, r)| r).split_whitespace().collect();
-    let tick = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
-    (tick(11) + tick(12)) / 100.0
 }
 
 fn image(size: u32) -> image::DynamicImage {
@@ -146,14 +132,17 @@ fn main() -> anyhow_free::Result<()> {
         return child(&case, runs.max(1), warmup, chunk);
     }
     let only = flag("--case");
+    let json = args.iter().any(|a| a == "--json");
     let exe = std::env::current_exe()?;
-    println!(
-        "DINO ViT-S/8 (random weights, f32), {} rayon threads, median of {runs} runs after {warmup} warm-up run(s)",
-        rayon_threads()
-    );
-    println!();
-    println!("| case | what | median s | min s | runs s | median CPU s | peak RSS MiB |");
-    println!("|---|---|---|---|---|---|---|");
+    if !json {
+        println!(
+            "DINO ViT-S/8 (random weights, f32), {} rayon threads, median of {runs} runs after {warmup} warm-up run(s)",
+            rayon_threads()
+        );
+        println!();
+        println!("| case | what | median s | min s | runs s | median CPU s | peak RSS MiB |");
+        println!("|---|---|---|---|---|---|---|");
+    }
     for (case, what) in CASES.iter().filter(|(c, _)| only.as_deref().is_none_or(|o| o == *c)) {
         let mut cmd = Command::new(&exe);
         cmd.args(["--child", case, "--runs", &runs.to_string(), "--warmup", &warmup.to_string()]);
@@ -170,7 +159,20 @@ fn main() -> anyhow_free::Result<()> {
         let kv: HashMap<&str, &str> = line.split_whitespace().filter_map(|w| w.split_once('=')).collect();
         let get = |k: &str| kv.get(k).copied().unwrap_or("?");
         let cells = ["median", "min", "runs", "cpu", "peak_mib"].map(get);
-        println!("| {case} | {what} | {} |", cells.join(" | "));
+        if json {
+            let num = |v: &str| v.parse::<f64>().map_or("null".to_string(), |x| format!("{x}"));
+            let runs: Vec<String> = cells[2].split(',').map(num).collect();
+            println!(
+                "{{\"case\":\"{case}\",\"median_s\":{},\"min_s\":{},\"runs_s\":[{}],\"cpu_s\":{},\"peak_mib\":{}}}",
+                num(cells[0]),
+                num(cells[1]),
+                runs.join(","),
+                num(cells[3]),
+                num(cells[4])
+            );
+        } else {
+            println!("| {case} | {what} | {} |", cells.join(" | "));
+        }
     }
     Ok(())
 }

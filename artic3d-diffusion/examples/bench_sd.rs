@@ -21,6 +21,7 @@ use artic3d_diffusion::{
     Dass, Guided, LatentFlow, NoiseSchedule, NoiseSource, ScoreSteps, SdTextEncoder, SdUnet, SdUnetConfig, SdVae,
     SdVaeConfig, TemporalFlows, TemporalTerm, Weights, sd_text_config,
 };
+use artic3d_testkit::process::{cpu_seconds, peak_rss_mib};
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
 
@@ -43,7 +44,7 @@ const CASES: &[(&str, &str, &str)] = &[
 const USAGE: &str = "\
 bench_sd: CPU timings of the SD 2.1-base networks with full-size random weights
 
-USAGE: bench_sd [CASE ...] [--runs N] [--warmup 0|1] [--check]
+USAGE: bench_sd [CASE ...] [--runs N] [--warmup 0|1] [--json] [--check]
 
 CASES (default: all; peer names of shared/tools/peers/bench.py, aliases in brackets):
   unet_b2     [unet]          UNet, batch 2, 4x64x64 latents, 2x77x1024 context, t = 100
@@ -55,6 +56,8 @@ CASES (default: all; peer names of shared/tools/peers/bench.py, aliases in brack
 OPTIONS:
   --runs N      timed runs per case (default 3); the median is reported
   --warmup 0|1  untimed warm-up run (default 1)
+  --json        one JSON object per case instead of the table (case, median_s, min_s,
+                runs_s, cpu_s, peak_mib)
   --check       instead of timing: each network's output with the fast CPU paths against
                 Candle's reference ops, as max |fast - reference| / max |reference|
   --help        this text
@@ -89,23 +92,6 @@ fn random_weights(arch: &str) -> AnyResult<Weights> {
 
 fn randn(shape: &[usize]) -> AnyResult<Tensor> {
     Ok(Tensor::randn(0f32, 1.0, shape, &Device::Cpu)?)
-}
-
-fn peak_rss_mib() -> f64 {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
-        .map_or(f64::NAN, |kb| kb / 1024.0)
-}
-
-/// User + system CPU seconds of this process so far (`/proc/self/stat`, 100 ticks a second).
-fn cpu_seconds() -> f64 {
-    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let fields: Vec<&str> = stat.rsplit_once(')').map_or("", |(_, r)| r).split_whitespace().collect();
-    let tick = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
-    (tick(11) + tick(12)) / 100.0
 }
 
 /// The work of one case, run once per call.
@@ -238,6 +224,20 @@ fn child(case: &str, runs: usize, warmup: usize) -> AnyResult<()> {
     Ok(())
 }
 
+/// One result row as JSON: `[median, min, runs, cpu, peak_mib]` as the child printed them.
+fn json_row(case: &str, cells: &[&str; 5]) -> String {
+    let num = |v: &str| v.parse::<f64>().map_or("null".to_string(), |x| format!("{x}"));
+    let runs: Vec<String> = cells[2].split(',').map(num).collect();
+    format!(
+        "{{\"case\":\"{case}\",\"median_s\":{},\"min_s\":{},\"runs_s\":[{}],\"cpu_s\":{},\"peak_mib\":{}}}",
+        num(cells[0]),
+        num(cells[1]),
+        runs.join(","),
+        num(cells[3]),
+        num(cells[4])
+    )
+}
+
 fn main() -> AnyResult<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.iter().any(|a| a == "--help" || a == "-h") {
@@ -248,6 +248,7 @@ fn main() -> AnyResult<()> {
     let mut warmup = 1usize;
     let mut child_case = None;
     let mut check_only = false;
+    let mut json = false;
     let mut wanted = Vec::new();
     let mut it = args.iter();
     while let Some(a) = it.next() {
@@ -257,6 +258,7 @@ fn main() -> AnyResult<()> {
             "--warmup" => warmup = value("--warmup")?.parse()?,
             "--child" => child_case = Some(value("--child")?),
             "--check" => check_only = true,
+            "--json" => json = true,
             name => {
                 let Some(&(case, _, _)) = CASES.iter().find(|(c, alias, _)| *c == name || *alias == name) else {
                     return Err(format!("unknown case or option `{name}`\n\n{USAGE}").into());
@@ -281,13 +283,15 @@ fn main() -> AnyResult<()> {
         }
         return Ok(());
     }
-    println!(
-        "SD 2.1-base (random weights, f32, CPU), {} rayon threads, median of {runs} run(s) after {warmup} warm-up run(s)",
-        rayon::current_num_threads()
-    );
-    println!();
-    println!("| case | what | median s | min s | runs s | median CPU s | peak RSS MiB |");
-    println!("|---|---|---|---|---|---|---|");
+    if !json {
+        println!(
+            "SD 2.1-base (random weights, f32, CPU), {} rayon threads, median of {runs} run(s) after {warmup} warm-up run(s)",
+            rayon::current_num_threads()
+        );
+        println!();
+        println!("| case | what | median s | min s | runs s | median CPU s | peak RSS MiB |");
+        println!("|---|---|---|---|---|---|---|");
+    }
     for (case, _, what) in CASES.iter().filter(|c| wanted.contains(&c.0)) {
         let out = Command::new(&exe)
             .args(["--child", case, "--runs", &runs.to_string(), "--warmup", &warmup.to_string()])
@@ -300,7 +304,11 @@ fn main() -> AnyResult<()> {
         };
         let kv: HashMap<&str, &str> = line.split_whitespace().filter_map(|w| w.split_once('=')).collect();
         let cells = ["median", "min", "runs", "cpu", "peak_mib"].map(|k| kv.get(k).copied().unwrap_or("?"));
-        println!("| {case} | {what} | {} |", cells.join(" | "));
+        if json {
+            println!("{}", json_row(case, &cells));
+        } else {
+            println!("| {case} | {what} | {} |", cells.join(" | "));
+        }
     }
     Ok(())
 }

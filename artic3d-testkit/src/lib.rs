@@ -8,6 +8,7 @@
 //!   ([`fixtures_dir`], [`parity_roots`], [`parity_case`], [`parity_kinds`], [`manifest_dir`]);
 //! - the quadruped skeletons the tests build ([`skeletons`]);
 //! - `.npy` reading ([`npy`]);
+//! - the benchmarks' peak memory and CPU time ([`process`]);
 //! - scratch folders ([`scratch_dir`]).
 //!
 //! # The Fox data policy
@@ -33,6 +34,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 pub mod npy;
+pub mod process;
 pub mod skeletons;
 
 /// The environment variable naming the Fox root (the folder holding `Fox.glb` and `dev/`).
