@@ -20,7 +20,7 @@ use std::process::Command;
 use std::time::Instant;
 
 use artic3d_diffusion::{DinoConfig, DinoExtractor, DinoModel, ExtractMode, Weights};
-use artic3d_testkit::process::{cpu_seconds, peak_rss_mib};
+use artic3d_testkit::process::{cpu_seconds, json_row, peak_rss_mib};
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
 
@@ -160,16 +160,7 @@ fn main() -> anyhow_free::Result<()> {
         let get = |k: &str| kv.get(k).copied().unwrap_or("?");
         let cells = ["median", "min", "runs", "cpu", "peak_mib"].map(get);
         if json {
-            let num = |v: &str| v.parse::<f64>().map_or("null".to_string(), |x| format!("{x}"));
-            let runs: Vec<String> = cells[2].split(',').map(num).collect();
-            println!(
-                "{{\"case\":\"{case}\",\"median_s\":{},\"min_s\":{},\"runs_s\":[{}],\"cpu_s\":{},\"peak_mib\":{}}}",
-                num(cells[0]),
-                num(cells[1]),
-                runs.join(","),
-                num(cells[3]),
-                num(cells[4])
-            );
+            println!("{}", json_row(case, &cells));
         } else {
             println!("| {case} | {what} | {} |", cells.join(" | "));
         }

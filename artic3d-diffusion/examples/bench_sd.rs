@@ -21,7 +21,7 @@ use artic3d_diffusion::{
     Dass, Guided, LatentFlow, NoiseSchedule, NoiseSource, ScoreSteps, SdTextEncoder, SdUnet, SdUnetConfig, SdVae,
     SdVaeConfig, TemporalFlows, TemporalTerm, Weights, sd_text_config,
 };
-use artic3d_testkit::process::{cpu_seconds, peak_rss_mib};
+use artic3d_testkit::process::{cpu_seconds, json_row, peak_rss_mib};
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
 
@@ -222,20 +222,6 @@ fn child(case: &str, runs: usize, warmup: usize) -> AnyResult<()> {
         peak_rss_mib()
     );
     Ok(())
-}
-
-/// One result row as JSON: `[median, min, runs, cpu, peak_mib]` as the child printed them.
-fn json_row(case: &str, cells: &[&str; 5]) -> String {
-    let num = |v: &str| v.parse::<f64>().map_or("null".to_string(), |x| format!("{x}"));
-    let runs: Vec<String> = cells[2].split(',').map(num).collect();
-    format!(
-        "{{\"case\":\"{case}\",\"median_s\":{},\"min_s\":{},\"runs_s\":[{}],\"cpu_s\":{},\"peak_mib\":{}}}",
-        num(cells[0]),
-        num(cells[1]),
-        runs.join(","),
-        num(cells[3]),
-        num(cells[4])
-    )
 }
 
 fn main() -> AnyResult<()> {

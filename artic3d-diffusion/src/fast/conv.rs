@@ -266,6 +266,24 @@ fn contiguous_f32<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> candle_core:
 }
 
 impl ConvOp {
+    /// The forward pass on CPU storages: input, kernel and optional bias.
+    fn forward_cpu(
+        &self,
+        (s1, l1): (&CpuStorage, &Layout),
+        (s2, l2): (&CpuStorage, &Layout),
+        bias: Option<(&CpuStorage, &Layout)>,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let d = self.dims(l1, l2)?;
+        let bias = bias.map(|(s, l)| contiguous_f32(s, l, "the bias")).transpose()?;
+        if let Some(b) = bias
+            && b.len() != d.c_out
+        {
+            candle_core::bail!("conv2d: {} bias values for {} output channels", b.len(), d.c_out)
+        }
+        let out = self.run(contiguous_f32(s1, l1, "the input")?, contiguous_f32(s2, l2, "the kernel")?, bias, d);
+        Ok((CpuStorage::F32(out), Shape::from((d.batch, d.c_out, d.out_h, d.out_w))))
+    }
+
     /// Candle's conv2d backward: the input gradient by a transposed convolution, the kernel's
     /// by a convolution of the input with the output gradient.
     fn backward(&self, x: &Tensor, w: &Tensor, grad: &Tensor) -> candle_core::Result<(Tensor, Tensor)> {
@@ -301,9 +319,7 @@ impl CustomOp2 for ConvOp {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let d = self.dims(l1, l2)?;
-        let out = self.run(contiguous_f32(s1, l1, "the input")?, contiguous_f32(s2, l2, "the kernel")?, None, d);
-        Ok((CpuStorage::F32(out), Shape::from((d.batch, d.c_out, d.out_h, d.out_w))))
+        self.forward_cpu((s1, l1), (s2, l2), None)
     }
 
     fn bwd(
@@ -332,13 +348,7 @@ impl CustomOp3 for ConvOp {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let d = self.dims(l1, l2)?;
-        let bias = contiguous_f32(s3, l3, "the bias")?;
-        if bias.len() != d.c_out {
-            candle_core::bail!("conv2d: {} bias values for {} output channels", bias.len(), d.c_out)
-        }
-        let out = self.run(contiguous_f32(s1, l1, "the input")?, contiguous_f32(s2, l2, "the kernel")?, Some(bias), d);
-        Ok((CpuStorage::F32(out), Shape::from((d.batch, d.c_out, d.out_h, d.out_w))))
+        self.forward_cpu((s1, l1), (s2, l2), Some((s3, l3)))
     }
 
     fn bwd(

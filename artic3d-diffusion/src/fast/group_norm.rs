@@ -41,7 +41,7 @@ impl GroupNorm {
         Ok(Self { reference, weight, bias, groups, eps })
     }
 
-    /// Loads `weight` and `bias` under `vb` (the layout of [`candle_nn::group_norm`]).
+    /// Loads `weight` and `bias` under `vb` (the layout of [`candle_nn::group_norm()`]).
     ///
     /// # Errors
     /// Missing or wrong-shape tensors, or channels not divisible by the groups.

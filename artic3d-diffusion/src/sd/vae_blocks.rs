@@ -14,6 +14,23 @@ fn resnet_config(out: usize, groups: usize, eps: f64) -> ResnetBlock2DConfig {
     ResnetBlock2DConfig { out_channels: Some(out), eps, groups, temb_channels: None, ..Default::default() }
 }
 
+/// `layers` ResNets `c_in → c_out → … → c_out` under `vb.resnets`.
+fn resnets(
+    vb: &VarBuilder<'_>,
+    c_in: usize,
+    c_out: usize,
+    layers: usize,
+    groups: usize,
+    eps: f64,
+) -> candle_core::Result<Vec<ResnetBlock>> {
+    (0..layers)
+        .map(|i| {
+            let c = if i == 0 { c_in } else { c_out };
+            ResnetBlock::new(vb.pp("resnets").pp(i), c, resnet_config(c_out, groups, eps))
+        })
+        .collect()
+}
+
 /// One encoder level: `layers` ResNets, then (unless last) a stride-2 downsampling.
 #[derive(Debug, Clone)]
 pub(crate) struct EncoderLevel {
@@ -31,12 +48,7 @@ impl EncoderLevel {
         eps: f64,
         downsample: bool,
     ) -> candle_core::Result<Self> {
-        let resnets = (0..layers)
-            .map(|i| {
-                let c = if i == 0 { c_in } else { c_out };
-                ResnetBlock::new(vb.pp("resnets").pp(i), c, resnet_config(c_out, groups, eps))
-            })
-            .collect::<candle_core::Result<_>>()?;
+        let resnets = resnets(&vb, c_in, c_out, layers, groups, eps)?;
         let stride2 = Conv2dConfig { stride: 2, ..Default::default() };
         let downsample = downsample
             .then(|| Conv2d::load(c_out, c_out, 3, stride2, vb.pp("downsamplers").pp(0).pp("conv")))
@@ -73,12 +85,7 @@ impl DecoderLevel {
         eps: f64,
         upsample: bool,
     ) -> candle_core::Result<Self> {
-        let resnets = (0..layers)
-            .map(|i| {
-                let c = if i == 0 { c_in } else { c_out };
-                ResnetBlock::new(vb.pp("resnets").pp(i), c, resnet_config(c_out, groups, eps))
-            })
-            .collect::<candle_core::Result<_>>()?;
+        let resnets = resnets(&vb, c_in, c_out, layers, groups, eps)?;
         let padded = Conv2dConfig { padding: 1, ..Default::default() };
         let upsample = upsample
             .then(|| Conv2d::load(c_out, c_out, 3, padded, vb.pp("upsamplers").pp(0).pp("conv")))
