@@ -4,6 +4,7 @@ mod animate;
 mod enhance;
 mod eval;
 mod features;
+mod message;
 mod reconstruct;
 mod render;
 mod skeleton;
@@ -12,6 +13,7 @@ mod synth;
 mod transfer;
 
 use clap::{Parser, Subcommand};
+pub use message::error_message;
 
 /// artic3d: articulated 3D animals from photos.
 #[derive(Debug, Parser)]
