@@ -26,10 +26,9 @@ pub fn attention_chunk(batch: usize, heads: usize, tokens: usize, chunk: Option<
 }
 
 /// Whether the chunked attention (and its in-place softmax, which has no backward) may run on
-/// these operands: fast paths on, CPU, f32, and no gradient flowing through any of them.
+/// these operands ([`super::untracked_f32_on_cpu`]).
 pub(crate) fn applies(operands: &[&Tensor]) -> bool {
-    super::enabled()
-        && operands.iter().all(|t| t.device().is_cpu() && t.dtype() == candle_core::DType::F32 && !t.track_op())
+    super::untracked_f32_on_cpu(operands)
 }
 
 /// What one attention call returns.

@@ -5,7 +5,6 @@
 //! whose rows start as the bias (the bias add costs nothing). 1×1 convolutions multiply the
 //! input directly. The backward pass is Candle's own (`conv_transpose2d` and `conv2d`).
 
-use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Device, Layout, Module, Shape, Tensor};
 use candle_nn::{Conv2dConfig, VarBuilder};
 use rayon::prelude::*;
@@ -256,15 +255,6 @@ impl ConvOp {
     }
 }
 
-/// The f32 slice of a contiguous operand.
-fn contiguous_f32<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> candle_core::Result<&'a [f32]> {
-    let CpuStorage::F32(data) = s else { candle_core::bail!("fast conv2d: {what} is {:?}, not f32", s.dtype()) };
-    match l.contiguous_offsets() {
-        Some((start, end)) => Ok(&data[start..end]),
-        None => candle_core::bail!("fast conv2d: {what} is not contiguous"),
-    }
-}
-
 impl ConvOp {
     /// The forward pass on CPU storages: input, kernel and optional bias.
     fn forward_cpu(
@@ -274,13 +264,18 @@ impl ConvOp {
         bias: Option<(&CpuStorage, &Layout)>,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
         let d = self.dims(l1, l2)?;
-        let bias = bias.map(|(s, l)| contiguous_f32(s, l, "the bias")).transpose()?;
+        let bias = bias.map(|(s, l)| super::contiguous_f32(s, l, "fast conv2d", "the bias")).transpose()?;
         if let Some(b) = bias
             && b.len() != d.c_out
         {
             candle_core::bail!("conv2d: {} bias values for {} output channels", b.len(), d.c_out)
         }
-        let out = self.run(contiguous_f32(s1, l1, "the input")?, contiguous_f32(s2, l2, "the kernel")?, bias, d);
+        let out = self.run(
+            super::contiguous_f32(s1, l1, "fast conv2d", "the input")?,
+            super::contiguous_f32(s2, l2, "fast conv2d", "the kernel")?,
+            bias,
+            d,
+        );
         Ok((CpuStorage::F32(out), Shape::from((d.batch, d.c_out, d.out_h, d.out_w))))
     }
 

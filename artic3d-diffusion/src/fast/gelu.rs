@@ -3,8 +3,7 @@
 //! 7.1.26 (absolute error ≤ 1.5e-7) over an exponential that vectorises, so GELU's absolute
 //! error is at most about 1e-7 · |x|. Tensors carrying a gradient take Candle's op.
 
-use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, CustomOp1, DType, Layout, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
 use super::attention::exp_nonpositive;
@@ -24,11 +23,7 @@ use super::attention::exp_nonpositive;
 /// # Ok::<(), candle_core::Error>(())
 /// ```
 pub fn gelu_erf(x: &Tensor) -> candle_core::Result<Tensor> {
-    if super::enabled() && x.device().is_cpu() && x.dtype() == DType::F32 && !x.track_op() {
-        x.contiguous()?.apply_op1_no_bwd(&GeluErf)
-    } else {
-        x.gelu_erf()
-    }
+    if super::untracked_f32_on_cpu(&[x]) { x.contiguous()?.apply_op1_no_bwd(&GeluErf) } else { x.gelu_erf() }
 }
 
 struct GeluErf;
@@ -39,9 +34,7 @@ impl CustomOp1 for GeluErf {
     }
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
-        let CpuStorage::F32(data) = s else { candle_core::bail!("fast gelu: {:?} input", s.dtype()) };
-        let Some((start, end)) = l.contiguous_offsets() else { candle_core::bail!("fast gelu: strided input") };
-        let src = &data[start..end];
+        let src = super::contiguous_f32(s, l, "fast gelu", "the input")?;
         let mut out = vec![0f32; src.len()];
         let arch = pulp::Arch::new();
         out.par_chunks_mut(16_384).zip(src.par_chunks(16_384)).for_each(|(d, s)| arch.dispatch(Block { d, s }));
@@ -82,6 +75,7 @@ fn gelu(x: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use candle_core::DType;
 
     /// Against the f64 erf of Candle's reference op on f64 inputs, from −10 to 10.
     #[test]

@@ -3,8 +3,7 @@
 //! carry a gradient take the reference path (Candle's `GroupNorm` and `silu`), so backward
 //! passes are Candle's own.
 
-use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, CustomOp1, DType, Device, Layout, Module, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp1, Layout, Module, Shape, Tensor};
 use candle_nn::VarBuilder;
 use rayon::prelude::*;
 
@@ -78,12 +77,7 @@ impl GroupNorm {
     }
 
     fn run(&self, x: &Tensor, silu: bool) -> candle_core::Result<Tensor> {
-        let fast = super::enabled()
-            && matches!(x.device(), Device::Cpu)
-            && x.dtype() == DType::F32
-            && self.weight.dtype() == DType::F32
-            && x.rank() >= 3
-            && !(x.track_op() || self.weight.track_op() || self.bias.track_op());
+        let fast = super::untracked_f32_on_cpu(&[x, &self.weight, &self.bias]) && x.rank() >= 3;
         if !fast {
             return self.forward_reference(x, silu);
         }
@@ -111,9 +105,7 @@ impl CustomOp1 for GroupNormOp {
     }
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
-        let CpuStorage::F32(data) = s else { candle_core::bail!("fast group norm: {:?} input", s.dtype()) };
-        let Some((start, end)) = l.contiguous_offsets() else { candle_core::bail!("fast group norm: strided input") };
-        let x = &data[start..end];
+        let x = super::contiguous_f32(s, l, "fast group norm", "the input")?;
         let dims = l.shape().dims();
         let channels = dims[1];
         let spatial: usize = dims[2..].iter().product();
@@ -157,6 +149,7 @@ impl CustomOp1 for GroupNormOp {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use candle_core::{DType, Device};
 
     #[test]
     fn fused_group_norm_equals_candles() {

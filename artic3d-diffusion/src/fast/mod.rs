@@ -17,6 +17,9 @@ pub use group_norm::GroupNorm;
 use std::cell::Cell;
 use std::sync::OnceLock;
 
+use candle_core::backend::BackendStorage;
+use candle_core::{CpuStorage, DType, Layout, Tensor};
+
 thread_local! {
     static REFERENCE: Cell<bool> = const { Cell::new(false) };
 }
@@ -46,4 +49,25 @@ pub fn with_reference_ops<R>(f: impl FnOnce() -> R) -> R {
     }
     let _restore = Restore(REFERENCE.with(|r| r.replace(true)));
     f()
+}
+
+/// Whether a kernel without a backward may run on these operands: fast paths on, all on the
+/// CPU in f32, and no gradient flowing through any of them.
+pub(crate) fn untracked_f32_on_cpu(operands: &[&Tensor]) -> bool {
+    enabled() && operands.iter().all(|t| t.device().is_cpu() && t.dtype() == DType::F32 && !t.track_op())
+}
+
+/// The f32 values of a contiguous operand `what` of op `op` (the layers make their operands
+/// contiguous, so an error here is a bug of the fast path, reported as a tensor error).
+pub(crate) fn contiguous_f32<'a>(
+    s: &'a CpuStorage,
+    l: &Layout,
+    op: &str,
+    what: &str,
+) -> candle_core::Result<&'a [f32]> {
+    let CpuStorage::F32(data) = s else { candle_core::bail!("{op}: {what} is {:?}, not f32", s.dtype()) };
+    match l.contiguous_offsets() {
+        Some((start, end)) => Ok(&data[start..end]),
+        None => candle_core::bail!("{op}: {what} is not contiguous"),
+    }
 }
